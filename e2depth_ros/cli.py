@@ -1,0 +1,54 @@
+"""``e2depth <subcommand>``: one dispatcher for every executable of the package.
+
+The same ``main`` functions are installed as ament executables in
+``lib/e2depth_ros/`` so that ``ros2 run e2depth_ros <exe>`` and ``e2depth <exe>``
+run identical code.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+__all__ = ["COMMANDS", "main"]
+
+#: subcommand -> ("module:function", one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "depth_node": ("e2depth_ros.node.depth_node:main", "the real-time ROS 2 depth node"),
+    "replay": ("e2depth_ros.replay.cli:main", "run a converted MVSEC mcap bag through the pipeline and score it"),
+    "train": ("e2depth_ros.train.cli:main", "train the network on simulated shards or bags"),
+    "simulate": ("e2depth_ros.sim.cli:main", "generate a DENSE-like synthetic event dataset"),
+    "predict": ("e2depth_ros.predict:main", "run a checkpoint on voxel grids or event windows"),
+    "bench": ("e2depth_ros.bench.cli:main", "measure throughput against in-run baselines"),
+    "demo": ("e2depth_ros.demo:main", "the built-in end-to-end demo"),
+}
+
+
+def resolve(name: str):  # noqa: ANN201 - returns the subcommand's main
+    """Import a subcommand's ``main`` lazily so that ``--help`` stays fast."""
+    target, _ = COMMANDS[name]
+    module, func = target.split(":")
+    return getattr(importlib.import_module(module), func)
+
+
+def _usage() -> str:
+    lines = ["usage: e2depth <subcommand> [args...]", "", "subcommands:"]
+    lines += [f"  {name:<11} {help_}" for name, (_, help_) in COMMANDS.items()]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Dispatch to a subcommand; ``e2depth --help`` lists them."""
+    args = sys.argv[1:] if argv is None else argv
+    if not args or args[0] in {"-h", "--help"}:
+        print(_usage())
+        return 0 if args else 2
+    name, rest = args[0], args[1:]
+    if name not in COMMANDS:
+        print(f"e2depth: unknown subcommand {name!r}\n{_usage()}", file=sys.stderr)
+        return 2
+    return int(resolve(name)(rest) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
