@@ -1,0 +1,190 @@
+"""Read MVSEC-layout bags: raw event messages and ground-truth depth images, in bag order.
+
+Works on ROS 2 bags (``rosbags-convert`` output: mcap or sqlite3, a directory or a
+single ``.mcap`` file) and on unconverted ROS 1 ``.bag`` files, through
+``rosbags.highlevel.AnyReader``.  Event messages are handed out as raw bytes for our
+own decoders (never deserialised per event by rosbags); only the depth images are
+deserialised here.  Every failure of the bag library becomes a one-line
+:class:`~e2depth_ros.errors.BagError` naming the file.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from e2depth_ros.errors import BagError
+
+__all__ = [
+    "DEFAULT_DEPTH_TOPIC",
+    "DEFAULT_EVENTS_TOPIC",
+    "DepthImage",
+    "EventMessage",
+    "GroundTruthBag",
+    "image_to_depth_m",
+]
+
+log = logging.getLogger(__name__)
+
+DEFAULT_EVENTS_TOPIC = "/davis/left/events"
+DEFAULT_DEPTH_TOPIC = "/davis/left/depth_image_raw"
+
+#: bag message type -> decoder type name (``msg_adapters``), per bag generation
+_EVENT_TYPES_ROS2 = {
+    "dvs_msgs/msg/EventArray": "dvs_msgs/msg/EventArray",
+    "event_camera_msgs/msg/EventPacket": "event_camera_msgs/msg/EventPacket",
+}
+_EVENT_TYPES_ROS1 = {"dvs_msgs/msg/EventArray": "dvs_msgs/EventArray"}
+_IMAGE_TYPE = "sensor_msgs/msg/Image"
+
+
+@dataclass(frozen=True, slots=True)
+class EventMessage:
+    """One raw event message; ``bag_time_ns`` is the recording time, not event time."""
+
+    raw: bytes
+    bag_time_ns: int
+
+
+@dataclass(frozen=True, slots=True)
+class DepthImage:
+    """One ground-truth frame: header stamp (sensor time, ns) and (H, W) float32 metres, NaN invalid."""
+
+    stamp_ns: int
+    depth_m: np.ndarray
+
+
+def image_to_depth_m(
+    encoding: str, height: int, width: int, step: int, big_endian: bool, data: np.ndarray
+) -> np.ndarray:
+    """``sensor_msgs/Image`` payload -> (H, W) float32 metres, NaN = invalid.
+
+    ``32FC1`` is metres (non-finite and <= 0 become NaN); ``16UC1`` is millimetres
+    with 0 = invalid (REP 118).
+    """
+    kinds = {"32FC1": (">f4" if big_endian else "<f4", 4), "16UC1": (">u2" if big_endian else "<u2", 2)}
+    if encoding not in kinds:
+        msg = f"depth image encoding {encoding!r} is not supported (expected 32FC1 or 16UC1)"
+        raise BagError(msg)
+    dtype, size = kinds[encoding]
+    buf = np.asarray(data, dtype=np.uint8).reshape(-1)
+    if step < width * size or buf.size < step * height:
+        msg = f"depth image {width}x{height} {encoding} step {step} does not fit {buf.size} data bytes"
+        raise BagError(msg)
+    rows = buf[: step * height].reshape(height, step)[:, : width * size]
+    values = np.ascontiguousarray(rows).view(dtype).reshape(height, width).astype(np.float32)
+    if encoding == "16UC1":
+        values = np.where(values == 0, np.nan, values / 1000.0).astype(np.float32)
+    values[~np.isfinite(values) | (values <= 0)] = np.nan
+    return values
+
+
+class GroundTruthBag:
+    """An open bag with an events topic and a depth topic.
+
+    Use as a context manager; :meth:`stream` yields :class:`EventMessage` and
+    :class:`DepthImage` items in bag (recording) order, :meth:`depth_stamps` reads
+    only the depth topic.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        events_topic: str = DEFAULT_EVENTS_TOPIC,
+        depth_topic: str | None = DEFAULT_DEPTH_TOPIC,
+    ) -> None:
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+
+        self.path = Path(path)
+        self.events_topic = events_topic
+        self.depth_topic = depth_topic
+        if not self.path.exists():
+            msg = f"bag {str(self.path)!r} does not exist"
+            raise BagError(msg)
+        try:
+            self._reader = AnyReader([self.path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+            self._reader.open()
+        except Exception as err:  # rosbags raises many types for corrupt files
+            msg = f"cannot open bag {str(self.path)!r}: {type(err).__name__}: {err}"
+            raise BagError(msg) from err
+        topics = {c.topic: c.msgtype for c in self._reader.connections}
+        self._events = self._connections(events_topic, topics)
+        msgtype = self._events[0].msgtype
+        table = _EVENT_TYPES_ROS2 if self._reader.is2 else _EVENT_TYPES_ROS1
+        if msgtype not in table:
+            self.close()
+            msg = f"events topic {events_topic!r} in {str(self.path)!r} has unsupported type {msgtype!r}"
+            raise BagError(msg)
+        self.events_type = table[msgtype]
+        self._depth = self._connections(depth_topic, topics) if depth_topic else []
+        if self._depth and self._depth[0].msgtype != _IMAGE_TYPE:
+            self.close()
+            got = self._depth[0].msgtype
+            msg = f"depth topic {depth_topic!r} in {str(self.path)!r} has type {got!r}, not {_IMAGE_TYPE}"
+            raise BagError(msg)
+
+    def _connections(self, topic: str, topics: dict[str, str]) -> list:
+        conns = [c for c in self._reader.connections if c.topic == topic]
+        if not conns:
+            self.close()
+            msg = f"bag {str(self.path)!r} has no topic {topic!r}; topics: {sorted(topics)}"
+            raise BagError(msg)
+        return conns
+
+    def __enter__(self) -> GroundTruthBag:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self._reader.stack is not None:
+            self._reader.close()
+
+    @property
+    def message_counts(self) -> dict[str, int]:
+        """Messages per topic as recorded in the bag index."""
+        return {c.topic: c.msgcount for c in self._events + self._depth}
+
+    def _depth_image(self, raw: bytes) -> DepthImage:
+        try:
+            msg = self._reader.deserialize(raw, _IMAGE_TYPE)
+        except Exception as err:
+            text = f"cannot deserialise a depth image in {str(self.path)!r}: {err}"
+            raise BagError(text) from err
+        stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        depth = image_to_depth_m(msg.encoding, msg.height, msg.width, msg.step, bool(msg.is_bigendian), msg.data)
+        return DepthImage(stamp, depth)
+
+    def _messages(self, connections: list) -> Iterator[tuple[object, int, bytes]]:
+        try:
+            yield from self._reader.messages(connections=connections)
+        except BagError:
+            raise
+        except Exception as err:
+            msg = f"bag {str(self.path)!r} is corrupted or truncated: {type(err).__name__}: {err}"
+            raise BagError(msg) from err
+
+    def stream(self) -> Iterator[EventMessage | DepthImage]:
+        """Event messages (raw) and depth images, interleaved in bag order."""
+        depth_ids = {id(c) for c in self._depth}
+        for conn, bag_time, raw in self._messages(self._events + self._depth):
+            if id(conn) in depth_ids:
+                yield self._depth_image(raw)
+            else:
+                yield EventMessage(bytes(raw), int(bag_time))
+
+    def depth_frames(self) -> Iterator[DepthImage]:
+        """Only the depth images, in bag order."""
+        for _, _, raw in self._messages(self._depth):
+            yield self._depth_image(raw)
+
+    def depth_stamps(self) -> np.ndarray:
+        """(F,) int64 header stamps of the depth images, sorted (a first pass over the depth topic)."""
+        return np.sort(np.asarray([d.stamp_ns for d in self.depth_frames()], dtype=np.int64))

@@ -1,0 +1,201 @@
+"""Events -> B x H x W voxel grid with the official E2Depth / E2VID semantics, fast.
+
+Official semantics (``utils/event_tensor_utils.events_to_voxel_grid``):
+``t* = (B-1) (t - t_first) / (t_last - t_first)`` in float64 (a zero span
+counts as 1), polarity 0 -> -1, x and y truncated to int, and each event adds
+``p (1 - d)`` to bin ``floor(t*)`` and ``p d`` to the next bin (``d`` the
+fractional part), i.e. ``V[b] = sum p max(0, 1 - |t* - b|)``.  Instead of the
+unbuffered ``np.add.at`` / ``index_add_`` of the official code we accumulate
+with ``np.bincount`` on flat indices in float64 and round once to float32,
+which is faster and at least as accurate (differences are float32 rounding of
+the sequential sums).  Unlike the official code, events outside the sensor are
+dropped and counted instead of being written into other cells.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+
+from e2depth_ros.errors import ConfigError
+from e2depth_ros.types import Window
+
+__all__ = ["VoxelGridBuilder", "events_to_voxel_grid", "normalize_voxel_grid"]
+
+TimeNorm = Literal["events", "window"]
+
+
+def _check_geometry(num_bins: int, width: int, height: int) -> None:
+    if num_bins < 1 or width < 1 or height < 1:
+        msg = f"voxel grid needs num_bins, width, height >= 1, got {num_bins}, {width}, {height}"
+        raise ConfigError(msg)
+
+
+def _pixel_index(x: np.ndarray, y: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """Flat ``x + W y`` (intp, x and y truncated toward zero) and the in-bounds mask (None if all are)."""
+    x, y = np.asarray(x), np.asarray(y)
+    xi = x.astype(np.intp, copy=False)
+    yi = y.astype(np.intp, copy=False)
+    inside = (xi < width) & (yi < height)
+    if x.dtype.kind != "u" or y.dtype.kind != "u":
+        inside &= (xi >= 0) & (yi >= 0)
+    pix = yi * width
+    pix += xi
+    return pix, (None if inside.all() else inside)
+
+
+def events_to_voxel_grid(
+    x: np.ndarray,
+    y: np.ndarray,
+    t: np.ndarray,
+    p: np.ndarray,
+    num_bins: int,
+    width: int,
+    height: int,
+    *,
+    t_range: tuple[int | float, int | float] | None = None,
+) -> tuple[np.ndarray, int]:
+    """Voxel grid of N events and the number of out-of-bounds events dropped.
+
+    Args:
+        x, y: (N,) pixel coordinates (any numeric dtype; truncated like ``astype(int)``).
+        t: (N,) times, int64 ns or float64 s (units cancel), time-sorted.
+        p: (N,) polarity, ±1 or 0/1 (0 counts as -1).
+        num_bins, width, height: grid shape B, W, H.
+        t_range: normalise time by these window bounds ``(t_start, t_end)``
+            instead of the first and last event of the input.
+
+    Returns:
+        ``(grid, dropped)``: float32 (B, H, W) and the count of events with
+        ``x, y`` outside ``[0, W) x [0, H)``.  The official code keeps those
+        and scribbles into neighbouring cells; here they are dropped after
+        ``t_first``/``t_last`` are taken, so the remaining weights are unchanged.
+    """
+    _check_geometry(num_bins, width, height)
+    t = np.asarray(t)
+    n = int(t.shape[0])
+    hw = width * height
+    if n == 0:
+        return np.zeros((num_bins, height, width), np.float32), 0
+    if t_range is None:
+        t0, t1 = t[0], t[-1]
+    else:
+        t0, t1 = t_range
+    span = t1 - t0
+    if span == 0:
+        span = 1
+    pix, inside = _pixel_index(x, y, width, height)
+    pol = np.asarray(p)
+    dropped = 0
+    if inside is not None:
+        dropped = n - int(np.count_nonzero(inside))
+        pix, t, pol = pix[inside], t[inside], pol[inside]
+    ts = (t - t0).astype(np.float64)
+    ts *= num_bins - 1
+    ts /= float(span)
+    sign = np.where(pol > 0, 1.0, -1.0)
+    if ts.size > 1 and bool((ts[1:] < ts[:-1]).any()):
+        acc = _accumulate_unsorted(ts, sign, pix, num_bins, hw)
+    else:
+        acc = _accumulate_sorted(ts, sign, pix, num_bins, hw)
+    return acc.astype(np.float32).reshape(num_bins, height, width), dropped
+
+
+def _accumulate_sorted(ts: np.ndarray, sign: np.ndarray, pix: np.ndarray, num_bins: int, hw: int) -> np.ndarray:
+    """Float64 (B*H*W,) sums for time-sorted ``ts``.
+
+    With sorted times the events whose lower bin is ``b`` form one contiguous
+    run, found by ``searchsorted``; each run is accumulated with a small
+    per-bin ``bincount`` (H*W cells, cache-resident) and needs no per-event
+    bin index.  Events with ``t* < -1`` or ``t* >= B`` touch no bin.
+    """
+    edges = np.searchsorted(ts, np.arange(-1, num_bins + 1, dtype=np.float64), side="left")
+    acc = np.zeros((num_bins, hw), np.float64)
+    for b in range(-1, num_bins):
+        lo, hi = int(edges[b + 1]), int(edges[b + 2])
+        if lo == hi:
+            continue
+        frac = ts[lo:hi] - b
+        w_right = sign[lo:hi] * frac
+        if b >= 0:
+            acc[b] += np.bincount(pix[lo:hi], weights=sign[lo:hi] - w_right, minlength=hw)
+        if b + 1 < num_bins:
+            acc[b + 1] += np.bincount(pix[lo:hi], weights=w_right, minlength=hw)
+    return acc.reshape(-1)
+
+
+def _accumulate_unsorted(ts: np.ndarray, sign: np.ndarray, pix: np.ndarray, num_bins: int, hw: int) -> np.ndarray:
+    """Float64 (B*H*W,) sums for times in any order (one bincount over shifted flat indices).
+
+    Bins are shifted by one and padded with a sink bin at each end, so bins
+    outside ``[0, B)`` need no masking pass.
+    """
+    lower = np.floor(ts)
+    w_right = sign * (ts - lower)
+    w_left = sign - w_right
+    b_left = np.clip(lower, -1, num_bins).astype(np.intp)
+    b_right = np.clip(lower + 1, -1, num_bins).astype(np.intp)
+    b_left += 1
+    b_right += 1
+    size = (num_bins + 2) * hw
+    acc = np.bincount(b_left * hw + pix, weights=w_left, minlength=size)
+    acc += np.bincount(b_right * hw + pix, weights=w_right, minlength=size)
+    return acc[hw : (num_bins + 1) * hw]
+
+
+def normalize_voxel_grid(grid: np.ndarray) -> np.ndarray:
+    """Non-zero cells to zero mean and unit population std (only if std > 0), as official.
+
+    Zeros stay zero.  Statistics are computed in float64; the result has the
+    input's dtype and is a new array (the input is not modified).
+    """
+    out = np.array(grid, copy=True)
+    mask = out != 0
+    values = out[mask].astype(np.float64)
+    if values.size == 0:
+        return out
+    mean = values.mean()
+    std = values.std()
+    if std > 0:
+        out[mask] = (values - mean) / std
+    return out
+
+
+class VoxelGridBuilder:
+    """Turns :class:`~e2depth_ros.types.Window` s into network inputs (B x H x W float32).
+
+    ``time_norm="events"`` is the official behaviour (first/last event of the
+    window); ``"window"`` normalises by the window bounds, so that bin b always
+    covers the same fraction of the 50 ms and a sparse window is not stretched.
+    """
+
+    def __init__(
+        self,
+        num_bins: int = 5,
+        width: int = 346,
+        height: int = 260,
+        *,
+        normalize: bool = True,
+        time_norm: TimeNorm = "events",
+    ) -> None:
+        _check_geometry(num_bins, width, height)
+        if time_norm not in ("events", "window"):
+            msg = f"time_norm must be 'events' or 'window', got {time_norm!r}"
+            raise ConfigError(msg)
+        self.num_bins = num_bins
+        self.width = width
+        self.height = height
+        self.normalize = normalize
+        self.time_norm = time_norm
+
+    def build(self, window: Window) -> tuple[np.ndarray, int]:
+        """(grid, dropped) for one window; events outside this builder's geometry are dropped."""
+        ev = window.events
+        t_range = (window.t_start_ns, window.t_end_ns) if self.time_norm == "window" else None
+        grid, dropped = events_to_voxel_grid(
+            ev.x, ev.y, ev.t, ev.p, self.num_bins, self.width, self.height, t_range=t_range
+        )
+        if self.normalize:
+            grid = normalize_voxel_grid(grid)
+        return grid, dropped

@@ -1,0 +1,213 @@
+"""Every parameter of ``depth_node`` in one table, declared with descriptions and ranges.
+
+:func:`read_config` declares them all on a node and returns a validated, frozen
+:class:`NodeConfig`; any bad value raises :class:`~e2depth_ros.errors.ConfigError`
+naming the parameter and the value, so startup stops with one clear line.
+All parameters except ``publish_color`` are read-only after startup: geometry,
+bins and model settings change what the recurrent state means.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+
+from e2depth_ros.depth_encoding import DEFAULT_ALPHA, DEFAULT_MAX_DEPTH_M
+from e2depth_ros.errors import ConfigError
+from e2depth_ros.model.backends import BACKENDS
+from e2depth_ros.node.inference_worker import BACKLOG_POLICIES
+from e2depth_ros.node.qos import DEFAULT_EVENTS_DEPTH, RELIABILITY
+
+if TYPE_CHECKING:
+    from rclpy.node import Node
+
+__all__ = ["DVS_EVENT_ARRAY", "EVENTS_TYPES", "EVENT_PACKET", "PARAMETERS", "NodeConfig", "ParamSpec", "read_config"]
+
+# Same strings as msg_adapters.DVS_EVENT_ARRAY / EVENT_PACKET; repeated here so that
+# parameter validation does not import the decoders.
+DVS_EVENT_ARRAY = "dvs_msgs/msg/EventArray"
+EVENT_PACKET = "event_camera_msgs/msg/EventPacket"
+EVENTS_TYPES = ("auto", DVS_EVENT_ARRAY, EVENT_PACKET)
+_DEVICE_RE = re.compile(r"^(cpu|cuda(:\d+)?)$")
+_REJECTED_VALUE_RE = re.compile(r"Invalid parameter value \((.*?)\) for parameter")
+
+
+@dataclass(frozen=True, slots=True)
+class ParamSpec:
+    """One row of the table: name, default (its type is the parameter's type), constraints."""
+
+    name: str
+    default: bool | int | float | str
+    description: str
+    choices: tuple[str, ...] = ()
+    low: float | None = None
+    high: float | None = None
+    read_only: bool = True
+
+    def descriptor(self) -> ParameterDescriptor:
+        constraints = []
+        if self.choices:
+            constraints.append("one of: " + ", ".join(self.choices))
+        if self.low is not None:
+            constraints.append(f"range [{self.low}, {self.high}]")
+        desc = ParameterDescriptor(
+            description=self.description, additional_constraints="; ".join(constraints), read_only=self.read_only
+        )
+        if isinstance(self.default, float):
+            # Dynamic typing so that ``window_ms:=50`` (an integer on the command line) is accepted;
+            # the type and the range are checked in read_config.
+            desc.dynamic_typing = True
+            if self.low is not None:
+                desc.floating_point_range = [FloatingPointRange(from_value=self.low, to_value=self.high, step=0.0)]
+        elif isinstance(self.default, int) and not isinstance(self.default, bool) and self.low is not None:
+            desc.integer_range = [IntegerRange(from_value=int(self.low), to_value=int(self.high), step=1)]
+        return desc
+
+
+PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec("checkpoint", "", "E2Depth checkpoint (.pth.tar, official layouts included); empty = the shipped model"),
+    ParamSpec("allow_random_weights", False, "demo only: run random weights when no checkpoint is found"),
+    ParamSpec("device", "cpu", "torch device: cpu, cuda or cuda:N"),
+    ParamSpec("precision", "fp32", "inference precision", choices=tuple(BACKENDS)),
+    ParamSpec("num_threads", 0, "torch CPU threads for inference; 0 = torch default", low=0, high=1024),
+    ParamSpec("window_ms", 50.0, "window duration in event time (ms); one depth image per window", low=0.1, high=1e4),
+    ParamSpec("num_bins", 5, "temporal bins of the voxel grid; must match the checkpoint", low=1, high=64),
+    ParamSpec("width", 0, "sensor width in pixels; 0 = from the messages", low=0, high=16384),
+    ParamSpec("height", 0, "sensor height in pixels; 0 = from the messages", low=0, high=16384),
+    ParamSpec("max_depth", DEFAULT_MAX_DEPTH_M, "D_max of the log-depth encoding (m); as trained", low=1e-3, high=1e5),
+    ParamSpec("alpha", DEFAULT_ALPHA, "log-depth alpha; D_min = max_depth e^-alpha", low=1e-3, high=100.0),
+    ParamSpec("min_range_m", 0.0, "depth below this is published as NaN; 0 = D_min of the encoding", low=0.0, high=1e5),
+    ParamSpec("max_range_m", 0.0, "depth above this is published as NaN; 0 = max_depth", low=0.0, high=1e5),
+    ParamSpec("mask_no_events", False, "publish NaN at pixels that saw no event in the window"),
+    ParamSpec("max_backlog_windows", 4, "windows waiting for inference before the policy drops", low=1, high=10000),
+    ParamSpec("backlog_policy", "drop_oldest", "which window a full backlog discards", choices=BACKLOG_POLICIES),
+    ParamSpec(
+        "reset_on_time_jump_s",
+        1.0,
+        "an event-time gap larger than this (s), or any backwards jump, resets the recurrent state",
+        low=1e-3,
+        high=1e6,
+    ),
+    ParamSpec("publish_color", True, "publish ~/depth_color (rgb8 turbo) while subscribed", read_only=False),
+    ParamSpec("events_topic", "/davis/left/events", "input topic (remappable)"),
+    ParamSpec("events_type", "auto", "input message type; auto = from the graph", choices=EVENTS_TYPES),
+    ParamSpec("frame_id", "", "frame_id of the outputs; empty = from the event messages"),
+    ParamSpec("reliability", "best_effort", "QoS reliability of the event subscription", choices=tuple(RELIABILITY)),
+    ParamSpec("qos_depth", DEFAULT_EVENTS_DEPTH, "QoS KEEP_LAST depth of the event subscription", low=1, high=100000),
+    ParamSpec("camera_info_topic", "", "sensor_msgs/CameraInfo to republish on ~/camera_info with the depth header"),
+    ParamSpec("camera_info_file", "", "camera_calibration YAML to publish on ~/camera_info with the depth header"),
+    ParamSpec("stats_period_s", 5.0, "period of ~/stats, /diagnostics and the log line (s)", low=0.05, high=3600.0),
+)
+
+
+@dataclass(frozen=True, slots=True)
+class NodeConfig:
+    """Validated parameter values (field names = parameter names)."""
+
+    checkpoint: str
+    allow_random_weights: bool
+    device: str
+    precision: str
+    num_threads: int
+    window_ms: float
+    num_bins: int
+    width: int
+    height: int
+    max_depth: float
+    alpha: float
+    min_range_m: float
+    max_range_m: float
+    mask_no_events: bool
+    max_backlog_windows: int
+    backlog_policy: str
+    reset_on_time_jump_s: float
+    publish_color: bool
+    events_topic: str
+    events_type: str
+    frame_id: str
+    reliability: str
+    qos_depth: int
+    camera_info_topic: str
+    camera_info_file: str
+    stats_period_s: float
+
+    @property
+    def window_ns(self) -> int:
+        return round(self.window_ms * 1e6)
+
+    @property
+    def max_gap_ns(self) -> int:
+        return round(self.reset_on_time_jump_s * 1e9)
+
+
+def _coerce(spec: ParamSpec, value: object) -> bool | int | float | str:
+    if isinstance(spec.default, float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            msg = f"parameter {spec.name} must be a number, got {value!r}"
+            raise ConfigError(msg)
+        value = float(value)
+        if not math.isfinite(value):
+            msg = f"parameter {spec.name} must be finite, got {value!r}"
+            raise ConfigError(msg)
+    if spec.low is not None and not (spec.low <= value <= spec.high):  # type: ignore[operator]
+        msg = f"parameter {spec.name} = {value!r} is outside [{spec.low}, {spec.high}]"
+        raise ConfigError(msg)
+    if spec.choices and value not in spec.choices:
+        msg = f"parameter {spec.name} = {value!r} is not one of {', '.join(spec.choices)}"
+        raise ConfigError(msg)
+    return value  # type: ignore[return-value]
+
+
+def _declare(node: Node, spec: ParamSpec) -> object:
+    try:
+        param = node.declare_parameter(spec.name, spec.default, spec.descriptor())
+    except InvalidParameterTypeException as err:
+        msg = f"parameter {spec.name} has the wrong type: {err.args[0]}"
+        raise ConfigError(msg) from err
+    except InvalidParameterValueException as err:
+        found = _REJECTED_VALUE_RE.search(str(err))
+        value = found.group(1) if found else "?"
+        msg = f"parameter {spec.name} = {value} is outside [{spec.low}, {spec.high}]"
+        raise ConfigError(msg) from err
+    if param.type_ == ParameterType.PARAMETER_NOT_SET:
+        return spec.default
+    return param.value
+
+
+def _check_consistency(cfg: NodeConfig) -> None:
+    if not _DEVICE_RE.match(cfg.device):
+        msg = f"parameter device = {cfg.device!r} is not cpu, cuda or cuda:N"
+        raise ConfigError(msg)
+    if (cfg.width == 0) != (cfg.height == 0):
+        msg = f"parameters width = {cfg.width} and height = {cfg.height}: set both or neither (0 = from the messages)"
+        raise ConfigError(msg)
+    if cfg.reset_on_time_jump_s * 1e3 <= cfg.window_ms:
+        msg = f"parameter reset_on_time_jump_s = {cfg.reset_on_time_jump_s} must exceed window_ms = {cfg.window_ms} ms"
+        raise ConfigError(msg)
+    lo = cfg.min_range_m or cfg.max_depth * math.exp(-cfg.alpha)
+    hi = cfg.max_range_m or cfg.max_depth
+    if lo >= hi:
+        msg = f"parameters min_range_m = {cfg.min_range_m} and max_range_m = {cfg.max_range_m}: empty valid range"
+        raise ConfigError(msg)
+    if cfg.camera_info_topic and cfg.camera_info_file:
+        msg = "parameters camera_info_topic and camera_info_file are exclusive: set at most one"
+        raise ConfigError(msg)
+    if not cfg.events_topic:
+        msg = "parameter events_topic must not be empty"
+        raise ConfigError(msg)
+
+
+def read_config(node: Node) -> NodeConfig:
+    """Declare every parameter of :data:`PARAMETERS` on ``node`` and validate the values."""
+    values = {spec.name: _coerce(spec, _declare(node, spec)) for spec in PARAMETERS}
+    cfg = NodeConfig(**values)
+    _check_consistency(cfg)
+    return cfg
+
+
+assert {f.name for f in fields(NodeConfig)} == {s.name for s in PARAMETERS}, "NodeConfig and PARAMETERS disagree"

@@ -1,0 +1,134 @@
+"""Health of the node: one stats dict feeding ``~/stats`` (JSON), ``/diagnostics`` and a log line.
+
+Latencies are wall-clock ms from the arrival of the event message that closed a
+window (the window's last event reached the node) to the depth publication.
+"""
+
+from __future__ import annotations
+
+import json
+import resource
+import threading
+from collections import deque
+from dataclasses import asdict
+from typing import TYPE_CHECKING
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+if TYPE_CHECKING:
+    from e2depth_ros.node.inference_worker import WorkerCounters
+    from e2depth_ros.pipeline import PipelineCounters
+
+__all__ = ["LatencyWindow", "diagnostic_status", "log_line", "stats_dict", "stats_json"]
+
+
+class LatencyWindow:
+    """The last ``size`` samples of two timings (ms), thread-safe; percentiles over them."""
+
+    def __init__(self, size: int = 2000) -> None:
+        self._latency: deque[float] = deque(maxlen=size)
+        self._infer: deque[float] = deque(maxlen=size)
+        self._lock = threading.Lock()
+
+    def add(self, latency_ms: float, infer_ms: float) -> None:
+        with self._lock:
+            self._latency.append(latency_ms)
+            self._infer.append(infer_ms)
+
+    def summary(self) -> dict[str, float | None]:
+        with self._lock:
+            lat = np.array(self._latency, dtype=np.float64)
+            inf = np.array(self._infer, dtype=np.float64)
+
+        def pct(a: np.ndarray, q: float) -> float | None:
+            return round(float(np.percentile(a, q)), 3) if a.size else None
+
+        return {
+            "latency_ms_p50": pct(lat, 50),
+            "latency_ms_p99": pct(lat, 99),
+            "latency_ms_max": round(float(lat.max()), 3) if lat.size else None,
+            "infer_ms_p50": pct(inf, 50),
+            "infer_ms_p99": pct(inf, 99),
+        }
+
+
+def _max_rss_mb() -> float:
+    """Peak resident memory of this process (Linux reports ru_maxrss in KiB)."""
+    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)
+
+
+def _rss_mb() -> float:
+    try:
+        with open("/proc/self/statm") as fh:
+            pages = int(fh.read().split()[1])
+    except (OSError, ValueError, IndexError):
+        return float("nan")
+    return round(pages * resource.getpagesize() / 2**20, 1)
+
+
+def stats_dict(
+    pipeline: PipelineCounters | None,
+    worker: WorkerCounters,
+    *,
+    published: int,
+    internal_errors: int,
+    timings: dict[str, float | None],
+    events_type: str,
+    last_stamp_ns: int | None,
+    uptime_s: float,
+) -> dict:
+    """Everything a user or a test needs to see that the node is healthy (JSON-ready)."""
+    counters = asdict(pipeline) if pipeline is not None else {}
+    return {
+        "events_type": events_type,
+        **counters,
+        "published": published,
+        "inference_failures": worker.failed,
+        "internal_errors": internal_errors,
+        "backlog": worker.backlog,
+        "max_backlog_seen": worker.max_backlog_seen,
+        **timings,
+        "last_stamp_ns": last_stamp_ns,
+        "rss_mb": _rss_mb(),
+        "max_rss_mb": _max_rss_mb(),
+        "uptime_s": round(uptime_s, 3),
+    }
+
+
+def stats_json(stats: dict) -> str:
+    return json.dumps(stats, sort_keys=True, allow_nan=False, default=str)
+
+
+def diagnostic_status(stats: dict, previous: dict | None, *, name: str, hardware_id: str) -> DiagnosticStatus:
+    """OK, or WARN when windows were dropped / messages were malformed since ``previous``, ERROR on failures."""
+
+    def grew(key: str) -> bool:
+        return previous is not None and stats.get(key, 0) > previous.get(key, 0)
+
+    level, message = DiagnosticStatus.OK, "running"
+    if not stats.get("windows"):
+        level, message = DiagnosticStatus.WARN, "no event windows yet"
+    if grew("windows_dropped"):
+        level, message = DiagnosticStatus.WARN, "inference behind real time: windows dropped"
+    elif grew("decode_errors"):
+        level, message = DiagnosticStatus.WARN, "malformed event messages dropped"
+    if grew("inference_failures") or grew("internal_errors"):
+        level, message = DiagnosticStatus.ERROR, "inference or callback failures"
+    values = [KeyValue(key=k, value=str(v)) for k, v in sorted(stats.items())]
+    return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id, values=values)
+
+
+def log_line(stats: dict, previous: dict | None, period_s: float) -> str:
+    """One periodic line: rate, drops, latency, errors since the previous line."""
+
+    def delta(key: str) -> int:
+        return int(stats.get(key, 0)) - int((previous or {}).get(key, 0))
+
+    lat50, lat99 = stats.get("latency_ms_p50"), stats.get("latency_ms_p99")
+    latency = f"latency p50 {lat50:.1f} ms p99 {lat99:.1f} ms" if lat50 is not None else "no depth yet"
+    return (
+        f"{delta('published') / period_s:.1f} depth/s, {delta('windows_dropped')} windows dropped, "
+        f"{delta('decode_errors')} malformed messages, {delta('state_resets')} resets, {latency}, "
+        f"backlog {stats.get('backlog', 0)}"
+    )

@@ -1,0 +1,293 @@
+"""``DepthPipeline``: decoder -> windower -> voxel builder -> estimator, shared by the node and replay.
+
+It is split in the two halves a real-time driver needs:
+
+- :meth:`DepthPipeline.ingest` (cheap, in the ROS callback): decode one raw
+  message, cut it into fixed event-time windows;
+- :meth:`DepthPipeline.infer` (expensive, on the inference thread): voxelize one
+  window and step the recurrent network; returns a :class:`DepthFrame` stamped
+  with the window's end (event time, ns).
+
+Call-order contract: ``ingest`` (and ``ingest_batch``, ``flush``, ``request_reset``,
+``drop``) from one thread; ``infer`` from one (possibly other) thread, on windows
+in the order ``ingest`` returned them; a window that will never be inferred must
+be passed to :meth:`drop`, so that a state reset it carried is not lost.
+
+The recurrent state is reset before the first inferred window after a stream
+discontinuity: an event-time jump (backwards, or a gap above ``max_gap_ns``), a
+change of sensor size, or :meth:`request_reset`.  Every reset is counted by reason.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from e2depth_ros.errors import ConfigError, DecodeError
+from e2depth_ros.events.voxel_grid import VoxelGridBuilder
+from e2depth_ros.events.windowing import FixedDurationWindower
+from e2depth_ros.types import DepthFrame, EventBatch, Window
+
+if TYPE_CHECKING:
+    from e2depth_ros.model import DepthEstimator
+
+__all__ = ["DepthPipeline", "PipelineCounters"]
+
+log = logging.getLogger(__name__)
+
+#: reset reasons, the keys of ``PipelineCounters.resets_by_reason``
+RESET_TIME_BACKWARDS = "time_backwards"
+RESET_TIME_GAP = "time_gap"
+RESET_SENSOR_SIZE = "sensor_size"
+RESET_REQUESTED = "requested"
+
+#: (reason key, human-readable detail for the log line)
+Reason = tuple[str, str]
+
+
+@dataclass(slots=True)
+class PipelineCounters:
+    """Totals since construction.
+
+    ``windows == windows_inferred + windows_dropped + (windows not yet inferred)``.
+    ``dropped_events`` adds the decoder's out-of-geometry events and the voxel
+    builder's (events outside a configured ``width``/``height``).
+    """
+
+    messages: int = 0
+    decode_errors: int = 0
+    events: int = 0
+    dropped_events: int = 0
+    windows: int = 0
+    windows_inferred: int = 0
+    windows_dropped: int = 0
+    state_resets: int = 0
+    resets_by_reason: dict[str, int] = field(default_factory=dict)
+    last_decode_error: str = ""
+
+    def snapshot(self) -> PipelineCounters:
+        return replace(self, resets_by_reason=dict(self.resets_by_reason))
+
+
+@dataclass(slots=True)
+class _Pending:
+    """Book-keeping for a window between ingest and infer/drop."""
+
+    seq: int
+    reset_reason: Reason | None
+
+
+class DepthPipeline:
+    """Decode -> window -> voxelize -> network, with counters (see module docstring).
+
+    Args:
+        estimator: the stateful network wrapper (``reset()``, ``step(voxel (B,H,W))``).
+        events_type: ROS type name of the raw messages (``msg_adapters.DVS_EVENT_ARRAY``
+            or ``EVENT_PACKET``); None when only :meth:`ingest_batch` is used.
+        window_ns: window duration in event time (ns); 50 ms as in the paper.
+        max_gap_ns: an event-time gap above this restarts the windows and resets the state.
+        num_bins: voxel-grid bins; must equal the estimator's.
+        width, height: voxel-grid size in pixels; 0 = the sensor size from the messages.
+        event_mask: add ``extras["event_mask"]`` ((H, W) bool, pixels that saw an event).
+    """
+
+    def __init__(
+        self,
+        estimator: DepthEstimator,
+        *,
+        events_type: str | None = None,
+        window_ns: int = 50_000_000,
+        max_gap_ns: int = 1_000_000_000,
+        num_bins: int = 5,
+        width: int = 0,
+        height: int = 0,
+        event_mask: bool = False,
+    ) -> None:
+        est_bins = getattr(estimator, "num_bins", num_bins)
+        if est_bins != num_bins:
+            msg = f"num_bins = {num_bins} does not match the checkpoint's {est_bins} input bins"
+            raise ConfigError(msg)
+        if (width == 0) != (height == 0) or width < 0 or height < 0:
+            msg = f"width = {width} and height = {height}: give both as positive pixels, or both 0"
+            raise ConfigError(msg)
+        self._estimator = estimator
+        self._num_bins = num_bins
+        self._size = (width, height)
+        self._event_mask = event_mask
+        self._decoder = None
+        if events_type is not None:
+            from msg_adapters import StreamDecoder
+
+            self._decoder = StreamDecoder(events_type)
+        self._windower = FixedDurationWindower(window_ns=window_ns, max_gap_ns=max_gap_ns)
+        self._lock = threading.Lock()
+        self._counters = PipelineCounters()
+        self._pending: dict[int, _Pending] = {}
+        self._seq = 0
+        self._sensor_size: tuple[int, int] | None = None
+        self._last_end_ns: int | None = None
+        self._mark_next: str | None = None
+        self._carry_reset: tuple[int, Reason] | None = None
+        self._builder: VoxelGridBuilder | None = None
+        self._grid_size: tuple[int, int] | None = None
+        self._stepped = False
+
+    # ---- ingest side ---------------------------------------------------------------------
+
+    def ingest(self, raw: bytes) -> list[Window]:
+        """Decode one serialized message (CDR bytes) and return the windows it closed.
+
+        Raises:
+            DecodeError: the message is malformed; it is counted in ``decode_errors``
+                and the stream state is kept, so the caller may just log and go on.
+        """
+        if self._decoder is None:
+            msg = "this pipeline was built without events_type: use ingest_batch()"
+            raise ConfigError(msg)
+        try:
+            batch = self._decoder.decode(raw)
+        except DecodeError as err:
+            with self._lock:
+                self._counters.messages += 1
+                self._counters.decode_errors += 1
+                self._counters.last_decode_error = str(err)
+            raise
+        with self._lock:
+            self._counters.messages += 1
+        return self.ingest_batch(batch)
+
+    def ingest_batch(self, batch: EventBatch) -> list[Window]:
+        """Window an already decoded batch (replay, simulation); returns the closed windows."""
+        size = (batch.width, batch.height)
+        if self._size == (0, 0) and (batch.width <= 0 or batch.height <= 0):
+            with self._lock:
+                self._counters.decode_errors += 1
+                self._counters.last_decode_error = f"message without sensor geometry {size}"
+            msg = f"message has no sensor geometry (width, height) = {size}; set the width and height parameters"
+            raise DecodeError(msg)
+        with self._lock:
+            self._counters.events += len(batch)
+            self._counters.dropped_events += batch.dropped
+            if self._sensor_size is not None and size != self._sensor_size:
+                log.info("sensor size changed from %s to %s: restarting the windows", self._sensor_size, size)
+                self._restart_stream((RESET_SENSOR_SIZE, f"sensor size {self._sensor_size} -> {size}"))
+            self._sensor_size = size
+        return self._track(self._windower.push(batch))
+
+    def flush(self) -> list[Window]:
+        """Close the partial window at the end of a finite stream (replay)."""
+        return self._track(self._windower.flush())
+
+    def request_reset(self, detail: str = "reset requested") -> None:
+        """Drop the partial window and decoder state; the next window resets the network state."""
+        with self._lock:
+            self._restart_stream((RESET_REQUESTED, detail))
+
+    def drop(self, window: Window) -> None:
+        """Declare that ``window`` will not be inferred (backlog policy); a reset it carried moves on."""
+        with self._lock:
+            pending = self._pending.pop(id(window), None)
+            self._counters.windows_dropped += 1
+            if pending is not None and pending.reset_reason is not None and self._carry_reset is None:
+                self._carry_reset = (pending.seq, pending.reset_reason)
+
+    def _restart_stream(self, reason: Reason) -> None:
+        """Caller holds the lock."""
+        self._windower.reset()
+        if self._decoder is not None:
+            self._decoder.reset()
+        self._mark_next = reason
+        self._last_end_ns = None
+
+    def _track(self, windows: list[Window]) -> list[Window]:
+        out = []
+        with self._lock:
+            for w in windows:
+                reason = None
+                if self._mark_next is not None:
+                    reason, self._mark_next = self._mark_next, None
+                    w = replace(w, discontinuity=True)
+                elif w.discontinuity and self._last_end_ns is not None:
+                    gap_s = (w.t_start_ns - self._last_end_ns) / 1e9
+                    if gap_s < 0:
+                        reason = (RESET_TIME_BACKWARDS, f"event time went back by {-gap_s:.3f} s")
+                    else:
+                        reason = (RESET_TIME_GAP, f"event-time gap of {gap_s:.3f} s")
+                self._last_end_ns = w.t_end_ns
+                self._seq += 1
+                self._pending[id(w)] = _Pending(self._seq, reason)
+                out.append(w)
+            self._counters.windows += len(out)
+        return out
+
+    # ---- inference side ------------------------------------------------------------------
+
+    def infer(self, window: Window) -> DepthFrame:
+        """Voxelize ``window`` and step the network; stamp = ``window.t_end_ns`` (event time).
+
+        ``extras``: ``window_index``, ``t_start_ns``, ``num_events``, ``reset`` (the reason
+        key the state was reset for before this window, or None) and, if enabled, ``event_mask``.
+        """
+        with self._lock:
+            pending = self._pending.pop(id(window), None)
+            reason = pending.reset_reason if pending is not None else None
+            if window.discontinuity and reason is None:
+                reason = (RESET_TIME_GAP, "stream discontinuity")
+            if self._carry_reset is not None and (pending is None or pending.seq > self._carry_reset[0]):
+                reason = reason or self._carry_reset[1]
+                self._carry_reset = None
+        width = self._size[0] or window.events.width
+        height = self._size[1] or window.events.height
+        if self._builder is None or self._grid_size != (width, height):
+            if self._builder is not None and reason is None:
+                reason = (RESET_SENSOR_SIZE, f"voxel grid size {self._grid_size} -> {(width, height)}")
+            self._builder = VoxelGridBuilder(self._num_bins, width, height, normalize=True)
+            self._grid_size = (width, height)
+        did_reset = reason is not None and self._stepped
+        if did_reset:
+            self._estimator.reset()
+            key, detail = reason
+            log.info("recurrent state reset before window %d at t=%d ns: %s", window.index, window.t_start_ns, detail)
+            with self._lock:
+                self._counters.state_resets += 1
+                self._counters.resets_by_reason[key] = self._counters.resets_by_reason.get(key, 0) + 1
+        grid, dropped = self._builder.build(window)
+        log_depth, depth_m = self._estimator.step(grid)
+        self._stepped = True
+        extras: dict = {
+            "window_index": window.index,
+            "t_start_ns": window.t_start_ns,
+            "num_events": len(window.events),
+            "reset": reason[0] if did_reset else None,
+        }
+        if self._event_mask:
+            extras["event_mask"] = _event_mask(window.events, width, height)
+        with self._lock:
+            self._counters.windows_inferred += 1
+            self._counters.dropped_events += int(dropped)
+        return DepthFrame(
+            stamp_ns=window.t_end_ns,
+            log_depth=log_depth,
+            depth_m=depth_m,
+            frame_id=window.events.frame_id,
+            extras=extras,
+        )
+
+    def counters(self) -> PipelineCounters:
+        """A consistent copy of the counters (safe from any thread)."""
+        with self._lock:
+            return self._counters.snapshot()
+
+
+def _event_mask(events: EventBatch, width: int, height: int) -> np.ndarray:
+    """(H, W) bool: pixels hit by at least one event of the window."""
+    x = events.x.astype(np.intp)
+    y = events.y.astype(np.intp)
+    inside = (x < width) & (y < height)
+    mask = np.zeros(height * width, dtype=bool)
+    mask[y[inside] * width + x[inside]] = True
+    return mask.reshape(height, width)

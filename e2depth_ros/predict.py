@@ -1,0 +1,113 @@
+"""``e2depth predict``: run a checkpoint statefully over voxel grids or event windows, write an ``.npz``.
+
+``--voxels V.npy``: (T, B, H, W) normalised voxel grids, fed as they are.
+``--events E0.npy E1.npy ...``: one window per file, an (N, 4) array of ``t``
+(seconds, float64), ``x``, ``y``, ``p`` (0/1) as in the official event files;
+each window is voxelized (first/last event time scaling, bilinear in time) and
+normalised, as the official inference does.  The output has ``log_depth``
+(T, H, W float32 in (0, 1)), ``depth_m`` (T, H, W float32, metres) and, with
+``--events``, the ``voxels`` used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from e2depth_ros.errors import E2DepthError
+
+if TYPE_CHECKING:
+    from e2depth_ros.model.estimator import DepthEstimator
+
+__all__ = ["events_file_to_voxels", "main", "predict_sequence"]
+
+log = logging.getLogger("e2depth.predict")
+
+
+def events_file_to_voxels(path: str | Path, num_bins: int, height: int, width: int) -> np.ndarray:
+    """One official-style event window file -> normalised voxel grid (num_bins, H, W) float32.
+
+    Raises:
+        DecodeError: the file is not an (N, 4) numeric array.
+    """
+    from e2depth_ros.errors import DecodeError
+    from e2depth_ros.events.voxel_grid import events_to_voxel_grid, normalize_voxel_grid
+
+    try:
+        events = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as err:
+        msg = f"{path}: cannot read event window: {err}"
+        raise DecodeError(msg) from err
+    if events.ndim != 2 or events.shape[1] != 4 or not np.issubdtype(events.dtype, np.number):
+        msg = f"{path}: event window must be a numeric (N, 4) array [t, x, y, p], got {events.dtype} {events.shape}"
+        raise DecodeError(msg)
+    t, x, y, p = (events[:, i] for i in range(4))
+    grid, dropped = events_to_voxel_grid(x, y, t.astype(np.float64), p, num_bins, width, height)
+    if dropped:
+        log.warning("%s: %d events outside the %dx%d sensor dropped", path, dropped, width, height)
+    return normalize_voxel_grid(grid)
+
+
+def predict_sequence(estimator: DepthEstimator, voxels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Step a :class:`DepthEstimator` over (T, B, H, W) from a fresh state -> (log_depth, depth_m), (T, H, W)."""
+    estimator.reset()
+    outputs = [estimator.step(voxel) for voxel in voxels]
+    log_depth = np.stack([o[0] for o in outputs]).astype(np.float32)
+    depth_m = np.stack([o[1] for o in outputs]).astype(np.float32)
+    return log_depth, depth_m
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="e2depth predict", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--checkpoint", required=True, help="official .pth.tar (either layout) or our checkpoint")
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--voxels", help="(T, B, H, W) float32 .npy of normalised voxel grids")
+    source.add_argument("--events", nargs="+", help="one (N, 4) [t s, x, y, p] .npy per window, in time order")
+    parser.add_argument("--output", required=True, help="output .npz")
+    parser.add_argument("--height", type=int, default=260, help="sensor height in px for --events (default 260)")
+    parser.add_argument("--width", type=int, default=346, help="sensor width in px for --events (default 346)")
+    parser.add_argument("--precision", default="fp32", help="fp32 (reference) or a fast path, see docs/model.md")
+    parser.add_argument("--device", default="cpu", help="cpu or cuda[:N]")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
+    from e2depth_ros.errors import ConfigError
+    from e2depth_ros.model.estimator import DepthEstimator
+
+    try:
+        estimator = DepthEstimator.from_checkpoint(args.checkpoint, device=args.device, precision=args.precision)
+        if args.voxels is not None:
+            voxels = np.load(args.voxels, allow_pickle=False)
+            if voxels.ndim != 4:
+                msg = f"{args.voxels}: voxels must be (T, B, H, W), got shape {voxels.shape}"
+                raise ConfigError(msg)
+            voxels = voxels.astype(np.float32, copy=False)
+        else:
+            voxels = np.stack(
+                [events_file_to_voxels(p, estimator.num_bins, args.height, args.width) for p in args.events]
+            )
+        log_depth, depth_m = predict_sequence(estimator, voxels)
+        out = {"log_depth": log_depth, "depth_m": depth_m}
+        if args.events is not None:
+            out["voxels"] = voxels
+        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+        np.savez(args.output, **out)
+    except (E2DepthError, OSError) as err:
+        print(f"e2depth predict: {err}", file=sys.stderr)
+        return 1
+    log.info("wrote %s: %d windows of %dx%d", args.output, *log_depth.shape)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

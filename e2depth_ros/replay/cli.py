@@ -1,0 +1,107 @@
+"""``e2depth replay BAG --checkpoint CKPT``: run a converted MVSEC bag through the pipeline and score it.
+
+Prints a table of both metric flavours (``official``: evaluation.py quirks;
+``metric``: NaN-safe standard definitions) for all valid pixels and the 10/20/30 m
+cutoffs, and writes the whole result as JSON with ``--output``.  Exit code 1 with a
+one-line message for a bad bag, a missing topic or a bad checkpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from e2depth_ros.errors import E2DepthError
+from e2depth_ros.evaluation.bag import DEFAULT_DEPTH_TOPIC, DEFAULT_EVENTS_TOPIC
+from e2depth_ros.evaluation.metrics import format_table
+from e2depth_ros.replay.runner import SYNC_MODES, ReplayConfig, ReplayResult, replay_bag, save_predictions
+
+__all__ = ["build_parser", "main", "report"]
+
+log = logging.getLogger("e2depth.replay")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="e2depth replay", description=__doc__)
+    p.add_argument("bag", type=Path, help="rosbag2 directory, .mcap/.db3 file, or ROS 1 .bag")
+    p.add_argument("--checkpoint", type=Path, required=True, help="our or an official checkpoint")
+    p.add_argument("--events-topic", default=DEFAULT_EVENTS_TOPIC)
+    p.add_argument("--depth-topic", default=DEFAULT_DEPTH_TOPIC)
+    p.add_argument(
+        "--sync",
+        choices=SYNC_MODES,
+        default="frames",
+        help="frames: one window per GT frame (paper protocol); fixed: the node's 50 ms windows",
+    )
+    p.add_argument("--window-ms", type=float, default=50.0, help="window length for --sync fixed")
+    p.add_argument(
+        "--tolerance-ms",
+        type=float,
+        default=None,
+        help="max |prediction - GT| stamp difference (default 1 ms frames, half a window fixed)",
+    )
+    p.add_argument("--crop-ymax", type=int, default=0, help="score only the top N rows (official --crop_ymax)")
+    p.add_argument("--max-frames", type=int, default=0, help="stop after N scored frames (0 = whole bag)")
+    p.add_argument("--precision", default="fp32", help="estimator precision path (see e2depth bench)")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--output", type=Path, help="write the result as JSON here")
+    p.add_argument("--save-predictions", type=Path, help="write matched predictions and GT to this .npz")
+    p.add_argument("--quiet", action="store_true", help="no table on stdout")
+    return p
+
+
+def report(result: ReplayResult) -> str:
+    """Human-readable summary: counts and the metric table."""
+    head = (
+        f"bag {result.bag} ({result.events_type}, sync {result.sync}): {result.messages} messages, "
+        f"{result.events} events, {result.predictions} predictions, "
+        f"{result.frames_scored}/{result.gt_frames} ground-truth frames scored "
+        f"(unmatched GT {result.unmatched_gt}, max |offset| {result.max_abs_offset_ms:.3f} ms, "
+        f"decode errors {result.decode_errors}), {result.wall_s:.1f} s"
+    )
+    return head + "\n" + format_table(result.metrics)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``e2depth replay`` / ``ros2 run e2depth_ros replay``."""
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", stream=sys.stderr)
+    try:
+        from e2depth_ros.model import DepthEstimator
+
+        estimator = DepthEstimator.from_checkpoint(args.checkpoint, device=args.device, precision=args.precision)
+        config = ReplayConfig(
+            events_topic=args.events_topic,
+            depth_topic=args.depth_topic,
+            sync=args.sync,
+            window_ms=args.window_ms,
+            tolerance_ms=args.tolerance_ms,
+            crop_ymax=args.crop_ymax,
+            max_frames=args.max_frames,
+            keep_predictions=args.save_predictions is not None,
+        )
+        result = replay_bag(args.bag, estimator, config)
+    except E2DepthError as err:
+        print(f"e2depth replay: error: {err}", file=sys.stderr)
+        return 1
+    doc = {"checkpoint": str(args.checkpoint), **result.as_dict()}
+    if args.output:
+        args.output.parent.mkdir(parents=True, exist_ok=True)
+        args.output.write_text(json.dumps(doc, indent=1))
+    if args.save_predictions:
+        save_predictions(result, args.save_predictions)
+    if not args.quiet:
+        print(report(result))
+        if args.output:
+            print(f"results written to {args.output}")
+    if result.frames_scored == 0:
+        print("e2depth replay: error: no ground-truth frame could be matched to a prediction", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

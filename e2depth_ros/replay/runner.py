@@ -1,0 +1,217 @@
+"""Run a bag through the node's :class:`~e2depth_ros.pipeline.DepthPipeline` and score it.
+
+Two synchronisation modes:
+
+* ``frames``: one window per ground-truth frame, ``(previous depth stamp, this stamp]``
+  (``FrameSyncWindower``; the depth stamps are read in a first pass over the depth
+  topic), decoded with the same ``StreamDecoder`` class and inferred with
+  ``DepthPipeline.infer``, so voxelisation, state handling and depth conversion are the
+  node's.  This is the paper's evaluation protocol (a prediction exactly at each GT).
+* ``fixed``: exactly what the node does, ``DepthPipeline.ingest`` (50 ms event-time
+  windows) then ``infer``; each ground-truth frame is scored against the prediction
+  with the nearest stamp within the tolerance (half a window by default).
+
+Pairs are matched by stamp (:class:`TimestampMatcher`), never by index.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from e2depth_ros.errors import ConfigError, DecodeError
+from e2depth_ros.evaluation.bag import DEFAULT_DEPTH_TOPIC, DEFAULT_EVENTS_TOPIC, DepthImage, GroundTruthBag
+from e2depth_ros.evaluation.metrics import CUTOFFS_M, MetricAccumulator
+from e2depth_ros.replay.matching import Match, TimestampMatcher
+
+__all__ = ["SYNC_MODES", "ReplayConfig", "ReplayResult", "replay_bag", "save_predictions"]
+
+log = logging.getLogger(__name__)
+
+SYNC_MODES = ("frames", "fixed")
+
+
+@dataclass
+class ReplayConfig:
+    """What to read and how to pair predictions with ground truth.
+
+    ``tolerance_ms`` None = 1 ms for ``frames`` (stamps coincide) and half a window for
+    ``fixed``.  ``crop_ymax`` > 0 keeps only the top rows for scoring (official
+    ``--crop_ymax``).  ``max_frames`` > 0 stops after that many scored frames.
+    """
+
+    events_topic: str = DEFAULT_EVENTS_TOPIC
+    depth_topic: str = DEFAULT_DEPTH_TOPIC
+    sync: str = "frames"
+    window_ms: float = 50.0
+    tolerance_ms: float | None = None
+    max_depth: float | None = None
+    crop_ymax: int = 0
+    max_frames: int = 0
+    keep_predictions: bool = False
+
+    def __post_init__(self) -> None:
+        if self.sync not in SYNC_MODES:
+            msg = f"sync must be one of {SYNC_MODES}, got {self.sync!r}"
+            raise ConfigError(msg)
+        if not self.window_ms > 0:
+            msg = f"window_ms must be positive, got {self.window_ms}"
+            raise ConfigError(msg)
+
+    @property
+    def tolerance_ns(self) -> int:
+        if self.tolerance_ms is not None:
+            return round(self.tolerance_ms * 1e6)
+        return 1_000_000 if self.sync == "frames" else round(self.window_ms * 1e6 / 2)
+
+
+@dataclass
+class ReplayResult:
+    """Scores and book-keeping of one replay (``as_dict`` is the JSON written by the CLI)."""
+
+    bag: str
+    sync: str
+    events_type: str
+    messages: int = 0
+    events: int = 0
+    gt_frames: int = 0
+    predictions: int = 0
+    frames_scored: int = 0
+    unmatched_gt: int = 0
+    unmatched_predictions: int = 0
+    decode_errors: int = 0
+    max_abs_offset_ms: float = 0.0
+    wall_s: float = 0.0
+    metrics: dict = field(default_factory=dict)
+    pipeline: dict = field(default_factory=dict)
+    predictions_kept: list[Match] = field(default_factory=list, repr=False)
+
+    def as_dict(self) -> dict:
+        out = asdict(self)
+        out.pop("predictions_kept")
+        return out
+
+
+class _Scorer:
+    """Both metric flavours over matched pairs, plus offset statistics."""
+
+    def __init__(self, max_depth: float, crop_ymax: int, keep: bool) -> None:
+        self.accs = {f: MetricAccumulator(f, max_depth=max_depth, cutoffs=CUTOFFS_M) for f in ("official", "metric")}
+        self.crop_ymax = crop_ymax
+        self.keep = keep
+        self.kept: list[Match] = []
+        self.count = 0
+        self.max_offset_ns = 0
+
+    def add(self, matches: list[Match]) -> None:
+        for m in matches:
+            if m.pred_m.shape != m.gt_m.shape:
+                msg = f"prediction {m.pred_m.shape} and ground truth {m.gt_m.shape} differ in size at t={m.gt_stamp_ns}"
+                raise ConfigError(msg)
+            rows = slice(0, self.crop_ymax) if self.crop_ymax > 0 else slice(None)
+            for acc in self.accs.values():
+                acc.add(m.pred_m[rows], m.gt_m[rows])
+            self.count += 1
+            self.max_offset_ns = max(self.max_offset_ns, abs(m.offset_ns))
+            if self.keep:
+                self.kept.append(m)
+
+
+def replay_bag(path: str | Path, estimator: object, config: ReplayConfig | None = None) -> ReplayResult:
+    """Replay ``path`` through a fresh pipeline around ``estimator`` and score it.
+
+    ``estimator`` is a :class:`~e2depth_ros.model.DepthEstimator` (reset here first).
+    Raises :class:`~e2depth_ros.errors.BagError` for unreadable bags or missing topics.
+    """
+    import msg_adapters
+    from e2depth_ros.events.windowing import FrameSyncWindower
+    from e2depth_ros.pipeline import DepthPipeline
+
+    cfg = config or ReplayConfig()
+    t0 = time.perf_counter()
+    estimator.reset()
+    max_depth = cfg.max_depth if cfg.max_depth is not None else estimator.encoding.max_depth
+    scorer = _Scorer(max_depth, cfg.crop_ymax, cfg.keep_predictions)
+    matcher = TimestampMatcher(cfg.tolerance_ns)
+    window_ns = round(cfg.window_ms * 1e6)
+    with GroundTruthBag(path, events_topic=cfg.events_topic, depth_topic=cfg.depth_topic) as bag:
+        result = ReplayResult(str(path), cfg.sync, bag.events_type)
+        pipeline = DepthPipeline(
+            estimator, events_type=bag.events_type, window_ns=window_ns, num_bins=estimator.num_bins
+        )
+        decoder = windower = None
+        if cfg.sync == "frames":
+            decoder = msg_adapters.StreamDecoder(bag.events_type)
+            windower = FrameSyncWindower()
+            for stamp in bag.depth_stamps():
+                windower.push_frame(int(stamp))
+
+        def windows_of(raw: bytes) -> list:
+            result.messages += 1
+            try:
+                if windower is None:
+                    return pipeline.ingest(raw)
+                return windower.push(decoder.decode(raw))
+            except DecodeError as err:
+                result.decode_errors += 1
+                log.warning("skipping a malformed event message: %s", err)
+                return []
+
+        def infer(windows: list) -> None:
+            for window in windows:
+                frame = pipeline.infer(window)
+                result.predictions += 1
+                result.events += len(window.events)
+                scorer.add(matcher.add_prediction(frame.stamp_ns, frame.depth_m))
+
+        for item in bag.stream():
+            if cfg.max_frames and scorer.count >= cfg.max_frames:
+                break
+            if isinstance(item, DepthImage):
+                result.gt_frames += 1
+                scorer.add(matcher.add_ground_truth(item.stamp_ns, item.depth_m))
+            else:
+                infer(windows_of(item.raw))
+        else:
+            infer(pipeline.flush() if windower is None else windower.flush())
+    scorer.add(matcher.finish())
+
+    result.frames_scored = scorer.count
+    result.unmatched_gt = matcher.unmatched_gt
+    result.unmatched_predictions = matcher.unmatched_predictions
+    result.max_abs_offset_ms = scorer.max_offset_ns / 1e6
+    result.metrics = {f: acc.result() for f, acc in scorer.accs.items()}
+    counters = pipeline.counters()
+    result.pipeline = {k: v for k, v in asdict(counters).items() if isinstance(v, int | dict)}
+    if cfg.sync == "fixed":
+        result.decode_errors = counters.decode_errors
+    result.predictions_kept = scorer.kept
+    result.wall_s = time.perf_counter() - t0
+    log.info(
+        "replayed %s: %d predictions, %d/%d ground-truth frames scored in %.1f s",
+        path,
+        result.predictions,
+        result.frames_scored,
+        result.gt_frames,
+        result.wall_s,
+    )
+    return result
+
+
+def save_predictions(result: ReplayResult, path: str | Path) -> Path:
+    """Matched pairs to ``.npz``: ``gt_stamps_ns``, ``pred_stamps_ns``, ``pred_m``, ``gt_m`` (N, H, W)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    kept = result.predictions_kept
+    np.savez_compressed(
+        path,
+        gt_stamps_ns=np.asarray([m.gt_stamp_ns for m in kept], np.int64),
+        pred_stamps_ns=np.asarray([m.pred_stamp_ns for m in kept], np.int64),
+        pred_m=np.stack([m.pred_m for m in kept]) if kept else np.zeros((0, 0, 0), np.float32),
+        gt_m=np.stack([m.gt_m for m in kept]) if kept else np.zeros((0, 0, 0), np.float32),
+    )
+    return path

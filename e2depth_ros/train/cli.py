@@ -1,0 +1,233 @@
+"""``e2depth train``: train the recurrent network on simulator shards or MVSEC-layout bags.
+
+Examples::
+
+    e2depth simulate --out data/sim --sequences 8 --seconds 10 --seed 1
+    e2depth train --data data/sim --out runs/small --steps 2000 --seq-len 8 --batch 2 \\
+        --crop 112 --base-channels 16 --si-lambda 0.5
+    e2depth train --data outdoor_day2.mcap --val-data outdoor_day1.mcap --out runs/mvsec \\
+        --init E2DEPTH_si_grad_loss_mixed.pth.tar --device cuda --seq-len 40 --batch 20
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import logging
+import sys
+from pathlib import Path
+
+import torch
+
+from e2depth_ros.errors import ConfigError, E2DepthError
+from e2depth_ros.evaluation.bag import DEFAULT_DEPTH_TOPIC, DEFAULT_EVENTS_TOPIC
+from e2depth_ros.train.data import ClipDataset, FrameSequence, load_bag_sequence, load_shard_sequences
+from e2depth_ros.train.trainer import TrainConfig, Trainer
+
+__all__ = ["build_parser", "is_bag", "load_sources", "main"]
+
+log = logging.getLogger("e2depth.train")
+
+_BAG_SUFFIXES = (".mcap", ".bag", ".db3")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="e2depth train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    data = p.add_argument_group("data")
+    data.add_argument(
+        "--data",
+        nargs="+",
+        required=True,
+        type=Path,
+        help="simulator roots (their train/ split) and/or bags (all frames)",
+    )
+    data.add_argument(
+        "--val-data",
+        nargs="*",
+        type=Path,
+        default=None,
+        help="validation roots (val/ split) or bags; default: the val/ split of the --data roots",
+    )
+    data.add_argument("--events-topic", default=DEFAULT_EVENTS_TOPIC, help="events topic in bags")
+    data.add_argument("--depth-topic", default=DEFAULT_DEPTH_TOPIC, help="depth topic in bags")
+    data.add_argument("--seq-len", type=int, default=8, help="unrolled frames per clip (official: 40)")
+    data.add_argument("--clip-step", type=int, default=1, help="frames between clip starts (official: 1)")
+    data.add_argument("--crop", type=int, default=112, help="random square crop in px (official 112; 0 = none)")
+    data.add_argument("--scale", type=float, default=0.5, help="rescale after the crop (official 0.5 -> 56 px)")
+    data.add_argument("--hflip", type=float, default=0.5, help="probability of a horizontal flip of a clip")
+    model = p.add_argument_group("model")
+    model.add_argument("--base-channels", type=int, default=32, help="base_num_channels (official 32)")
+    model.add_argument("--num-bins", type=int, default=5, help="voxel-grid bins")
+    model.add_argument("--resume", type=Path, help="continue from one of our checkpoints (+ its .optim file)")
+    model.add_argument("--init", type=Path, help="initial weights from any checkpoint, e.g. an official .pth.tar")
+    opt = p.add_argument_group("optimisation")
+    opt.add_argument("--steps", type=int, default=1000, help="optimiser steps to run")
+    opt.add_argument("--batch", type=int, default=2, help="clips per step (official 20)")
+    opt.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate (official 1e-4)")
+    opt.add_argument("--grad-weight", type=float, default=0.25, help="weight of the gradient loss (official 0.25)")
+    opt.add_argument(
+        "--si-lambda",
+        type=float,
+        default=1.0,
+        help="SI lambda (official 1.0 is fully scale invariant; < 1 also learns metric scale)",
+    )
+    opt.add_argument("--si-reduction", choices=("pooled", "per_sample"), default="pooled")
+    opt.add_argument("--grad-reduction", choices=("sum", "mean"), default="sum")
+    opt.add_argument("--tbptt", type=int, default=0, help="truncate BPTT every k steps (0 = full, official)")
+    opt.add_argument("--clip-grad-norm", type=float, default=0.0, help="clip the gradient norm (0 = off)")
+    opt.add_argument("--device", default="cpu", help="cpu or cuda[:N]")
+    opt.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
+    opt.add_argument("--seed", type=int, default=0)
+    run = p.add_argument_group("schedule")
+    run.add_argument("--out", type=Path, required=True, help="output directory (checkpoints, summary.json)")
+    run.add_argument("--log-every", type=int, default=10)
+    run.add_argument("--val-every", type=int, default=0, help="validate every N steps (0 = at the end only)")
+    run.add_argument("--val-frames", type=int, default=0, help="frames per validation sequence (0 = all)")
+    run.add_argument("--save-every", type=int, default=0, help="also write checkpoint-stepNNNNNN.pt every N steps")
+    return p
+
+
+def is_bag(path: Path) -> bool:
+    """A bag file, or a rosbag2 directory (has metadata.yaml); anything else is a simulator root."""
+    return path.suffix in _BAG_SUFFIXES or (path.is_dir() and (path / "metadata.yaml").is_file())
+
+
+def load_sources(
+    paths: list[Path], split: str, *, num_bins: int, events_topic: str, depth_topic: str
+) -> list[FrameSequence]:
+    """Sequences of every path: the ``split`` of simulator roots, whole bags."""
+    out: list[FrameSequence] = []
+    for path in paths:
+        if not path.exists():
+            msg = f"training data {str(path)!r} does not exist"
+            raise ConfigError(msg)
+        if is_bag(path):
+            out.append(load_bag_sequence(path, events_topic=events_topic, depth_topic=depth_topic, num_bins=num_bins))
+        else:
+            out.extend(load_shard_sequences(path, split, num_bins=num_bins))
+    return out
+
+
+def _file_sha(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def _build_model(args: argparse.Namespace):
+    from e2depth_ros.model import E2DepthNet, ModelConfig, load_checkpoint
+
+    source = args.resume or args.init
+    if source is not None:
+        loaded = load_checkpoint(source)
+        if loaded.config.num_bins != args.num_bins:
+            msg = f"{source} has {loaded.config.num_bins} input bins, --num-bins is {args.num_bins}"
+            raise ConfigError(msg)
+        return loaded.model, loaded.encoding, {"path": str(source), "layout": loaded.layout, "sha256": loaded.sha256}
+    from e2depth_ros.depth_encoding import DepthEncoding
+
+    model = E2DepthNet(ModelConfig(num_bins=args.num_bins, base_num_channels=args.base_channels))
+    return model, DepthEncoding(), None
+
+
+def run(args: argparse.Namespace, argv: list[str]) -> dict:
+    """Build everything from parsed arguments and train; returns the trainer's summary."""
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    topics = {"events_topic": args.events_topic, "depth_topic": args.depth_topic}
+    train_seqs = load_sources(args.data, "train", num_bins=args.num_bins, **topics)
+    if args.val_data is None:
+        roots = [p for p in args.data if not is_bag(p) and (p / "val").is_dir()]
+        val_seqs = load_sources(roots, "val", num_bins=args.num_bins, **topics)
+    else:
+        val_seqs = load_sources(args.val_data, "val", num_bins=args.num_bins, **topics)
+    if not train_seqs:
+        msg = f"no training sequences found in {[str(p) for p in args.data]}"
+        raise ConfigError(msg)
+    model, encoding, origin = _build_model(args)
+    dataset = ClipDataset(
+        train_seqs,
+        seq_len=args.seq_len,
+        crop=args.crop or None,
+        scale=args.scale,
+        step=args.clip_step,
+        hflip_p=args.hflip,
+        encoding=encoding,
+        seed=args.seed,
+        multiple=model.config.pad_multiple,
+    )
+    config = TrainConfig(
+        steps=args.steps,
+        batch=args.batch,
+        lr=args.lr,
+        grad_weight=args.grad_weight,
+        si_lambda=args.si_lambda,
+        si_reduction=args.si_reduction,
+        grad_reduction=args.grad_reduction,
+        tbptt=args.tbptt,
+        clip_grad_norm=args.clip_grad_norm,
+        log_every=args.log_every,
+        val_every=args.val_every,
+        val_frames=args.val_frames,
+        save_every=args.save_every,
+        seed=args.seed,
+        device=args.device,
+    )
+    datasets = {}
+    for p in args.data + (args.val_data or []):
+        if not is_bag(p) and (p / "dataset.json").is_file():
+            datasets[str(p)] = _file_sha(p / "dataset.json")
+    provenance = {
+        "data": {
+            "train": [s.name for s in train_seqs],
+            "val": [s.name for s in val_seqs],
+            "train_frames": sum(len(s) for s in train_seqs),
+            "dataset_json_sha256": datasets,
+            "seq_len": args.seq_len,
+            "crop": args.crop,
+            "scale": args.scale,
+        },
+        "init": origin,
+        "command": ["e2depth", "train", *argv],
+    }
+    trainer = Trainer(model, config, encoding=encoding, out_dir=args.out, provenance=provenance)
+    if args.resume is not None and trainer.load_optimizer(args.resume):
+        log.info("resumed optimiser state at step %d from %s", trainer.step, args.resume)
+    log.info(
+        "training %s on %d clips of %d frames at %s px (%d train / %d val sequences)",
+        model.config,
+        len(dataset),
+        args.seq_len,
+        dataset.output_size(),
+        len(train_seqs),
+        len(val_seqs),
+    )
+    return trainer.fit(dataset, val_sequences=val_seqs)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``e2depth train`` / ``ros2 run e2depth_ros train``."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", stream=sys.stderr)
+    try:
+        summary = run(args, argv)
+    except (E2DepthError, FloatingPointError) as err:
+        print(f"e2depth train: error: {err}", file=sys.stderr)
+        return 1
+    val = summary.get("validation")
+    line = f"trained {summary['steps']} steps; checkpoint {args.out / 'last.pt'}"
+    if val:
+        m = val["metric"]["all"]
+        line += f"; validation abs_rel {m['abs_rel']:.4f} rmse {m['rmse']:.3f} m delta1 {m['delta1']:.3f}"
+    print(line)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

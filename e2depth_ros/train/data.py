@@ -1,0 +1,230 @@
+"""Training data: frame-synchronised voxel sequences and unrolled clips of them.
+
+A :class:`FrameSequence` holds one voxel grid per ground-truth depth frame, made by
+the same objects as the node and replay (``FrameSyncWindower`` -> ``VoxelGridBuilder``,
+windows ``(previous stamp, this stamp]``), from simulator shards or from a bag.
+:class:`ClipDataset` cuts overlapping clips of ``seq_len`` frames (official
+``SequenceSynchronizedFramesEventsDataset``: window i = frames ``[i*step, i*step+L)``)
+and applies one random crop + horizontal flip to the whole clip, then an optional
+bilinear rescale (``align_corners=True``, official ``scale_factor``; it smears NaN in the
+target exactly like the official code, and smeared pixels are masked by the loss).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.nn import functional as F  # noqa: N812 - the usual torch alias
+
+from e2depth_ros.depth_encoding import DepthEncoding
+from e2depth_ros.errors import BagError, ConfigError
+from e2depth_ros.types import EventBatch
+
+__all__ = [
+    "ClipDataset",
+    "FrameSequence",
+    "load_bag_sequence",
+    "load_shard_sequences",
+    "sequence_from_events",
+    "voxelize_frames",
+]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class FrameSequence:
+    """One recording at ground-truth rate.
+
+    Attributes:
+        name: where it came from (shard directory or bag path).
+        voxels: (F, B, H, W) float32 normalised voxel grids, one per depth frame.
+        depth_m: (F, H, W) float32 ground truth in metres, NaN = invalid.
+        stamps_ns: (F,) int64 depth stamps (event time).
+        meta: free-form description (simulator parameters, topics).
+    """
+
+    name: str
+    voxels: np.ndarray
+    depth_m: np.ndarray
+    stamps_ns: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.stamps_ns.shape[0])
+
+
+def voxelize_frames(events: EventBatch, stamps_ns: np.ndarray, *, num_bins: int = 5) -> np.ndarray:
+    """(F, B, H, W) grids of the windows ``(stamps[i-1], stamps[i]]`` (first one: events up to ``stamps[0]``).
+
+    Uses the pipeline's own ``FrameSyncWindower`` and ``VoxelGridBuilder`` so that training
+    sees exactly the grids the node and replay compute.  A frame without a window
+    (no events) gets an all-zero grid.
+    """
+    from e2depth_ros.events.voxel_grid import VoxelGridBuilder
+    from e2depth_ros.events.windowing import FrameSyncWindower
+
+    stamps = np.asarray(stamps_ns, dtype=np.int64)
+    windower = FrameSyncWindower()
+    for stamp in stamps:
+        windower.push_frame(int(stamp))
+    windows = list(windower.push(events))
+    builder = VoxelGridBuilder(num_bins, events.width, events.height, normalize=True)
+    grids = np.zeros((stamps.size, num_bins, events.height, events.width), np.float32)
+    index = {int(s): i for i, s in enumerate(stamps)}
+    for window in windows:
+        i = index.get(int(window.t_end_ns))
+        if i is not None and len(window.events):
+            grids[i], _ = builder.build(window)
+    return grids
+
+
+def sequence_from_events(
+    name: str,
+    events: EventBatch,
+    depth_m: np.ndarray,
+    stamps_ns: np.ndarray,
+    *,
+    num_bins: int = 5,
+    meta: dict | None = None,
+) -> FrameSequence:
+    """Voxelise one recording and check that depth frames and events agree on geometry."""
+    depth = np.asarray(depth_m, dtype=np.float32)
+    stamps = np.asarray(stamps_ns, dtype=np.int64)
+    if depth.ndim != 3 or depth.shape[0] != stamps.shape[0]:
+        msg = f"{name}: depth {depth.shape} and stamps {stamps.shape} disagree (expected (F, H, W) and (F,))"
+        raise ConfigError(msg)
+    if depth.shape[1:] != (events.height, events.width):
+        msg = f"{name}: depth frames {depth.shape[1:]} vs event sensor {(events.height, events.width)}"
+        raise ConfigError(msg)
+    if stamps.size and np.any(np.diff(stamps) <= 0):
+        msg = f"{name}: depth stamps are not strictly increasing"
+        raise ConfigError(msg)
+    return FrameSequence(name, voxelize_frames(events, stamps, num_bins=num_bins), depth, stamps, dict(meta or {}))
+
+
+def load_shard_sequences(root: str | Path, split: str, *, num_bins: int = 5) -> list[FrameSequence]:
+    """All simulator shards of ``root/<split>/`` (``e2depth simulate --format shards``)."""
+    from e2depth_ros.sim.shards import iter_sequences
+
+    out = []
+    for seq in iter_sequences(Path(root), split):
+        name = str(seq.meta.get("path", seq.meta.get("name", f"{root}/{split}/{len(out)}")))
+        out.append(sequence_from_events(name, seq.events, seq.depth_m, seq.stamps_ns, num_bins=num_bins, meta=seq.meta))
+    log.info("loaded %d %s sequences from %s (%d frames)", len(out), split, root, sum(len(s) for s in out))
+    return out
+
+
+def load_bag_sequence(path: str | Path, *, events_topic: str, depth_topic: str, num_bins: int = 5) -> FrameSequence:
+    """One bag (MVSEC layout) decoded with our decoders, voxelised at the depth stamps."""
+    import msg_adapters
+    from e2depth_ros.evaluation.bag import DepthImage, GroundTruthBag
+
+    batches: list[EventBatch] = []
+    frames: list[DepthImage] = []
+    with GroundTruthBag(path, events_topic=events_topic, depth_topic=depth_topic) as bag:
+        decoder = msg_adapters.StreamDecoder(bag.events_type)
+        for item in bag.stream():
+            if isinstance(item, DepthImage):
+                frames.append(item)
+            else:
+                batches.append(decoder.decode(item.raw))
+    batches = [b for b in batches if len(b)]
+    if not batches or not frames:
+        msg = f"bag {str(path)!r} has no events or no depth frames on {events_topic!r} / {depth_topic!r}"
+        raise BagError(msg)
+    frames.sort(key=lambda f: f.stamp_ns)
+    events = EventBatch.concat(batches)
+    depth = np.stack([f.depth_m for f in frames])
+    stamps = np.asarray([f.stamp_ns for f in frames], np.int64)
+    meta = {"bag": str(path), "events_topic": events_topic, "depth_topic": depth_topic}
+    return sequence_from_events(str(path), events, depth, stamps, num_bins=num_bins, meta=meta)
+
+
+class ClipDataset(torch.utils.data.Dataset):
+    """Clips of ``seq_len`` consecutive frames with one crop/flip for the whole clip.
+
+    Items are ``{"voxels": (L, B, h, w), "target": (L, 1, h, w) log depth with NaN}``
+    float32 tensors, ``h = w = round(crop * scale)``.  ``train=False`` gives the
+    official validation transform (centre crop, no flip).
+    """
+
+    def __init__(
+        self,
+        sequences: Iterable[FrameSequence],
+        *,
+        seq_len: int,
+        crop: int | None = 112,
+        scale: float = 0.5,
+        step: int = 1,
+        train: bool = True,
+        hflip_p: float = 0.5,
+        encoding: DepthEncoding | None = None,
+        seed: int = 0,
+        multiple: int = 8,
+    ) -> None:
+        self.sequences = list(sequences)
+        if seq_len < 1 or step < 1:
+            msg = f"seq_len and step must be >= 1, got {seq_len} and {step}"
+            raise ConfigError(msg)
+        if not 0 < scale <= 1:
+            msg = f"scale must be in (0, 1], got {scale}"
+            raise ConfigError(msg)
+        self.seq_len, self.crop, self.scale, self.train, self.hflip_p = seq_len, crop, scale, train, hflip_p
+        self.encoding = encoding or DepthEncoding()
+        self.seed = seed
+        self.epoch = 0
+        for seq in self.sequences:
+            h, w = seq.depth_m.shape[1:]
+            if crop is not None and (crop > h or crop > w):
+                msg = f"crop {crop} px does not fit sequence {seq.name} of {w}x{h} px"
+                raise ConfigError(msg)
+        out = self.output_size()
+        if any(s % multiple for s in out):
+            msg = f"training size {out} (crop {crop} x scale {scale}) must be a multiple of {multiple} (2^num_encoders)"
+            raise ConfigError(msg)
+        self.index = [
+            (si, start) for si, seq in enumerate(self.sequences) for start in range(0, len(seq) - seq_len + 1, step)
+        ]
+        if not self.index:
+            msg = f"no sequence has {seq_len} frames (lengths {[len(s) for s in self.sequences]})"
+            raise ConfigError(msg)
+
+    def output_size(self) -> tuple[int, int]:
+        """(h, w) of the tensors handed to the network."""
+        if self.crop is not None:
+            h = w = self.crop
+        else:
+            h, w = self.sequences[0].depth_m.shape[1:]
+        return round(h * self.scale), round(w * self.scale)
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, item: int) -> dict[str, torch.Tensor]:
+        si, start = self.index[item]
+        seq = self.sequences[si]
+        rng = np.random.default_rng((self.seed, self.epoch, item))
+        h, w = seq.depth_m.shape[1:]
+        ch, cw = (self.crop, self.crop) if self.crop is not None else (h, w)
+        if self.train:
+            top, left = int(rng.integers(0, h - ch + 1)), int(rng.integers(0, w - cw + 1))
+            flip = bool(rng.random() < self.hflip_p)
+        else:
+            top, left, flip = (h - ch) // 2, (w - cw) // 2, False
+        rows, cols = slice(top, top + ch), slice(left, left + cw)
+        frames = slice(start, start + self.seq_len)
+        voxels = torch.from_numpy(np.ascontiguousarray(seq.voxels[frames, :, rows, cols]))
+        target = torch.from_numpy(self.encoding.to_log(seq.depth_m[frames, rows, cols]).astype(np.float32))[:, None]
+        if flip:
+            voxels, target = voxels.flip(-1), target.flip(-1)
+        if self.scale != 1:
+            size = self.output_size()
+            voxels = F.interpolate(voxels, size=size, mode="bilinear", align_corners=True)
+            target = F.interpolate(target, size=size, mode="bilinear", align_corners=True)
+        return {"voxels": voxels.contiguous(), "target": target.contiguous()}

@@ -1,0 +1,146 @@
+"""``dvs_msgs/msg/EventArray`` (ROS 2 CDR): vectorised decoder and encoder.
+
+Layout after the header (offsets relative to the 4-aligned start of the
+events): event 0 is ``x u16, y u16, ts.sec i32, ts.nanosec u32, polarity u8``
+at offsets 0, 2, 4, 8, 12 (14 bytes with its trailing pad); every later event
+``k >= 1`` starts at ``14 + 16 (k - 1)`` and carries 2 pad bytes after ``y``
+because ``ts.sec`` aligns to 4, so its fields sit at 0, 2, 6, 10, 14.  The last
+event has no trailing pad, so N events take ``13 + 16 (N - 1)`` bytes.  Event 0
+is read on its own and events 1..N-1 through strided views of the buffer,
+which needs no padding copy and never reads past the last byte.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from e2depth_ros.errors import DecodeError
+from e2depth_ros.types import EventBatch
+from msg_adapters.cdr import NS_PER_S, CdrReader, CdrWriter
+from msg_adapters.geometry import make_batch
+
+__all__ = [
+    "FIRST_EVENT_OFFSETS",
+    "FIRST_EVENT_SIZE",
+    "LAST_EVENT_SIZE",
+    "MAX_TRAILING_BYTES",
+    "TYPE_NAME",
+    "decode_event_array",
+    "encode_event_array",
+]
+
+TYPE_NAME = "dvs_msgs/msg/EventArray"
+#: field -> byte offset inside event 0 (no pad before ts.sec)
+FIRST_EVENT_OFFSETS = {"x": 0, "y": 2, "sec": 4, "nsec": 8, "polarity": 12}
+#: field -> byte offset inside events 1..N-1 (2 pad bytes after y)
+LATER_EVENT_OFFSETS = {"x": 0, "y": 2, "sec": 6, "nsec": 10, "polarity": 14}
+FIRST_EVENT_SIZE = 14  # including the 1 pad byte that aligns event 1's x
+LATER_EVENT_STRIDE = 16
+LAST_EVENT_SIZE = 15  # a later event without its trailing pad byte
+#: serializers may pad the whole message to an 8-byte multiple; more than this is a lying count
+MAX_TRAILING_BYTES = 7
+_FIELD_TYPES = {"x": "u2", "y": "u2", "sec": "i4", "nsec": "u4", "polarity": "u1"}
+
+
+def events_nbytes(n: int) -> int:
+    """Bytes taken by ``n`` serialized events (no trailing pad after the last one)."""
+    return 0 if n == 0 else 13 + LATER_EVENT_STRIDE * (n - 1)
+
+
+def _field(buf: np.ndarray, order: str, name: str, offset: int, count: int, stride: int) -> np.ndarray:
+    dtype = np.dtype(order + _FIELD_TYPES[name])
+    return np.ndarray((count,), dtype=dtype, buffer=buf, offset=offset, strides=(stride,))
+
+
+def decode_fields(
+    buf: np.ndarray, order: str, start: int, n: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(x u16, y u16, t i64 ns, p i8 ±1) of ``n`` CDR events starting at absolute byte ``start``."""
+    x = np.empty(n, np.uint16)
+    y = np.empty(n, np.uint16)
+    t = np.empty(n, np.int64)
+    pol = np.empty(n, np.uint8)
+    first = {k: _field(buf, order, k, start + off, 1, 1)[0] for k, off in FIRST_EVENT_OFFSETS.items()}
+    x[0], y[0], pol[0] = first["x"], first["y"], first["polarity"]
+    t[0] = int(first["sec"]) * NS_PER_S + int(first["nsec"])
+    if n > 1:
+        base = start + FIRST_EVENT_SIZE
+        views = {
+            k: _field(buf, order, k, base + off, n - 1, LATER_EVENT_STRIDE) for k, off in LATER_EVENT_OFFSETS.items()
+        }
+        x[1:] = views["x"]
+        y[1:] = views["y"]
+        pol[1:] = views["polarity"]
+        rest = t[1:]
+        np.multiply(views["sec"], np.int64(NS_PER_S), out=rest)
+        np.add(rest, views["nsec"], out=rest)
+    p = np.not_equal(pol, 0).view(np.int8)
+    p <<= 1
+    p -= 1
+    return x, y, t, p
+
+
+def decode_event_array(raw: bytes | memoryview | np.ndarray) -> EventBatch:
+    """Decode one serialized ``dvs_msgs/msg/EventArray`` (with its 4-byte encapsulation header).
+
+    Event times are ``ts.sec * 1e9 + ts.nanosec`` in int64 ns; polarity
+    ``true`` -> +1, ``false`` -> -1.  Raises DecodeError on truncation, a lying
+    event count or more than :data:`MAX_TRAILING_BYTES` unexplained trailing bytes.
+    """
+    reader = CdrReader(raw, TYPE_NAME)
+    stamp_ns, frame_id = reader.header()
+    height = reader.u32("height")
+    width = reader.u32("width")
+    n = reader.u32("events count")
+    need = events_nbytes(n)
+    if need > reader.remaining:
+        msg = (
+            f"{TYPE_NAME}: events count {n} needs {need} bytes, only {reader.remaining} left "
+            "(truncated buffer or lying count)"
+        )
+        raise DecodeError(msg)
+    trailing = reader.remaining - need
+    if trailing > MAX_TRAILING_BYTES:
+        msg = f"{TYPE_NAME}: {trailing} bytes left after {n} events (wrong length or lying count)"
+        raise DecodeError(msg)
+    if n == 0:
+        return EventBatch.empty(width, height, frame_id, stamp_ns)
+    x, y, t, p = decode_fields(reader.buf, reader.order, reader.pos, n)
+    return make_batch(x, y, t, p, width, height, frame_id, stamp_ns)
+
+
+def encode_fields(x: np.ndarray, y: np.ndarray, t: np.ndarray, p: np.ndarray) -> bytes:
+    """The CDR bytes of the events sequence body (little endian, starting 4-aligned)."""
+    n = int(t.shape[0])
+    if n == 0:
+        return b""
+    sec, nsec = np.divmod(np.asarray(t, np.int64), NS_PER_S)
+    if sec.min() < -(2**31) or sec.max() >= 2**31:
+        msg = "event times do not fit builtin_interfaces/Time (int32 seconds)"
+        raise ValueError(msg)
+    out = np.zeros(FIRST_EVENT_SIZE + LATER_EVENT_STRIDE * (n - 1), np.uint8)
+    cols = {"x": x, "y": y, "sec": sec, "nsec": nsec, "polarity": np.asarray(p) > 0}
+    first = {k: _field(out, "<", k, off, 1, 1) for k, off in FIRST_EVENT_OFFSETS.items()}
+    for k, view in first.items():
+        view[0] = cols[k][0]
+    if n > 1:
+        for k, off in LATER_EVENT_OFFSETS.items():
+            _field(out, "<", k, FIRST_EVENT_SIZE + off, n - 1, LATER_EVENT_STRIDE)[:] = cols[k][1:]
+    return out[: events_nbytes(n)].tobytes()
+
+
+def encode_event_array(batch: EventBatch, *, frame_id: str | None = None, stamp_ns: int | None = None) -> bytes:
+    """Serialize ``batch`` as a little-endian CDR ``dvs_msgs/msg/EventArray``.
+
+    ``frame_id`` defaults to the batch's; ``stamp_ns`` defaults to the first
+    event time (what the rpg_dvs_ros driver writes), or the batch stamp when empty.
+    """
+    if stamp_ns is None:
+        stamp_ns = int(batch.t[0]) if len(batch) else batch.stamp_ns
+    writer = CdrWriter()
+    writer.header(stamp_ns, batch.frame_id if frame_id is None else frame_id)
+    writer.u32(batch.height)
+    writer.u32(batch.width)
+    writer.u32(len(batch))
+    writer.raw(encode_fields(batch.x, batch.y, batch.t, batch.p))
+    return writer.getvalue()

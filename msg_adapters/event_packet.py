@@ -1,0 +1,143 @@
+"""``event_camera_msgs/msg/EventPacket`` envelope (CDR) and the per-encoding payload codecs.
+
+Envelope: header, ``height u32, width u32``, (align 8) ``seq u64, time_base
+u64``, ``encoding`` string, ``is_bigendian`` u8, ``events`` as u32 length plus
+bytes.  ``is_bigendian`` describes the byte order of the multi-byte words
+*inside* ``events`` (the driver copies host-order words); the envelope's own
+byte order comes from the CDR encapsulation header.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from e2depth_ros.errors import DecodeError
+from e2depth_ros.types import EventBatch
+from msg_adapters.cdr import CdrReader, CdrWriter
+from msg_adapters.evt3 import Evt3Decoder, encode_evt3
+from msg_adapters.libcaer import LibcaerDecoder, encode_libcaer
+from msg_adapters.libcaer_cmp import LibcaerCmpDecoder, encode_libcaer_cmp
+from msg_adapters.mono import MonoDecoder, encode_mono
+
+__all__ = [
+    "DECODERS",
+    "ENCODERS",
+    "MAX_TRAILING_BYTES",
+    "TYPE_NAME",
+    "Packet",
+    "PayloadDecoder",
+    "encode_event_packet",
+    "read_packet",
+]
+
+TYPE_NAME = "event_camera_msgs/msg/EventPacket"
+MAX_TRAILING_BYTES = 7
+
+
+class PayloadDecoder(Protocol):
+    """One stream's decoder for one encoding: (x, y, t ns, p ±1) per payload, state kept between calls."""
+
+    def decode(
+        self, payload: np.ndarray, time_base: int, big_endian: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]: ...
+
+    def reset(self) -> None: ...
+
+
+PayloadEncoder = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, bool], bytes]
+
+#: encoding -> decoder class (one instance per stream and geometry)
+DECODERS: dict[str, type[PayloadDecoder]] = {
+    "evt3": Evt3Decoder,
+    "libcaer_cmp": LibcaerCmpDecoder,
+    "libcaer": LibcaerDecoder,
+    "mono": MonoDecoder,
+}
+#: encoding -> payload encoder ``(x, y, t, p, time_base, big_endian) -> bytes``
+ENCODERS: dict[str, PayloadEncoder] = {
+    "evt3": encode_evt3,
+    "libcaer_cmp": encode_libcaer_cmp,
+    "libcaer": encode_libcaer,
+    "mono": encode_mono,
+}
+
+
+@dataclass(frozen=True, slots=True)
+class Packet:
+    """The envelope fields of one EventPacket; ``payload`` is a zero-copy uint8 view."""
+
+    stamp_ns: int
+    frame_id: str
+    width: int
+    height: int
+    seq: int
+    time_base: int
+    encoding: str
+    is_bigendian: bool
+    payload: np.ndarray
+
+
+def read_packet(raw: bytes | memoryview | np.ndarray) -> Packet:
+    """Parse the envelope of one serialized EventPacket (bounds-checked, no payload copy)."""
+    reader = CdrReader(raw, TYPE_NAME)
+    stamp_ns, frame_id = reader.header()
+    height = reader.u32("height")
+    width = reader.u32("width")
+    seq = reader.u64("seq")
+    time_base = reader.u64("time_base")
+    encoding = reader.string("encoding")
+    is_bigendian = reader.u8("is_bigendian") != 0
+    n = reader.sequence_length("events", 1)
+    payload = reader.buf[reader.pos : reader.pos + n]
+    trailing = reader.remaining - n
+    if trailing > MAX_TRAILING_BYTES:
+        msg = f"{TYPE_NAME}: {trailing} bytes left after the {n}-byte events (wrong length or lying count)"
+        raise DecodeError(msg)
+    return Packet(stamp_ns, frame_id, width, height, seq, time_base, encoding, is_bigendian, payload)
+
+
+def unknown_encoding(encoding: str) -> DecodeError:
+    msg = f"{TYPE_NAME}: unknown encoding {encoding!r} (known: {', '.join(sorted(DECODERS))})"
+    return DecodeError(msg)
+
+
+def encode_event_packet(
+    batch: EventBatch,
+    encoding: str,
+    *,
+    frame_id: str | None = None,
+    stamp_ns: int | None = None,
+    seq: int = 0,
+    time_base: int | None = None,
+    big_endian: bool = False,
+) -> bytes:
+    """Serialize ``batch`` as a little-endian CDR EventPacket with the given payload ``encoding``.
+
+    ``time_base`` defaults to 0 for ``evt3`` (as metavision_driver) and to the
+    first event time otherwise (as libcaer_driver); ``stamp_ns`` defaults to the
+    first event time; ``big_endian`` writes the payload words big-endian and sets
+    ``is_bigendian``.  Raises ValueError for events the format cannot represent.
+    """
+    if encoding not in ENCODERS:
+        raise unknown_encoding(encoding)
+    first = int(batch.t[0]) if len(batch) else batch.stamp_ns
+    if time_base is None:
+        time_base = 0 if encoding == "evt3" else max(first, 0)
+    if stamp_ns is None:
+        stamp_ns = first
+    payload = ENCODERS[encoding](batch.x, batch.y, batch.t, batch.p, time_base, big_endian)
+    writer = CdrWriter()
+    writer.header(stamp_ns, batch.frame_id if frame_id is None else frame_id)
+    writer.u32(batch.height)
+    writer.u32(batch.width)
+    writer.u64(seq)
+    writer.u64(time_base)
+    writer.string(encoding)
+    writer.u8(1 if big_endian else 0)
+    writer.u32(len(payload))
+    writer.raw(payload)
+    return writer.getvalue()

@@ -1,0 +1,207 @@
+"""``evt3`` (Prophesee EVT 3.0) payloads of ``event_camera_msgs/msg/EventPacket``.
+
+16-bit words, code in bits 12-15 (layouts as in event_camera_codecs
+``evt3_types.h``/``evt3_decoder.h``).  The decoder is stateful across packets
+(current y, time high with 24-bit rollovers, time low, vector base x and
+polarity, whether a valid time has been seen) and is vectorised with running
+counts (:mod:`msg_adapters.tokens`).  Time: ``t_ns = ((rollovers << 24) |
+high << 12 | low) * 1000``; like the upstream decoder the packet's
+``time_base`` is not used (metavision_driver sets it to 0), and nothing is
+emitted before a TIME_HIGH followed by a TIME_LOW has been seen.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from e2depth_ros.errors import DecodeError
+from msg_adapters.tokens import changed, emit_order, interleave, last_or, last_value, split_tokens, vector_events
+
+__all__ = ["ENCODING", "Evt3Decoder", "encode_evt3"]
+
+ENCODING = "evt3"
+ADDR_Y = 0  # y bits 0-10, system type bit 11; sets the current y
+ADDR_X = 2  # x bits 0-10, polarity bit 11; emits one event
+VECT_BASE_X = 3  # base x bits 0-10, polarity bit 11
+VECT_12 = 4  # 12-bit valid mask, x = base + i; base += 12
+VECT_8 = 5  # 8-bit valid mask; base += 8
+TIME_LOW = 6  # low 12 bits of the µs time
+CONTINUED_4 = 7
+TIME_HIGH = 8  # bits 12-23 of the µs time
+EXT_TRIGGER = 10
+OTHERS = 14
+CONTINUED_12 = 15
+KNOWN_CODES = (
+    ADDR_Y,
+    ADDR_X,
+    VECT_BASE_X,
+    VECT_12,
+    VECT_8,
+    TIME_LOW,
+    CONTINUED_4,
+    TIME_HIGH,
+    EXT_TRIGGER,
+    OTHERS,
+    CONTINUED_12,
+)
+COORD_MASK = 0x7FF
+POLARITY_BIT = 11
+#: a TIME_HIGH this much smaller than the last one is jitter, not a 24-bit wrap (upstream MIN_DISTANCE)
+ROLLOVER_MIN_DISTANCE = 10
+ROLLOVER_SHIFT = 24
+#: larger jumps between consecutive events cannot be told from time-high jitter after a wrap
+MAX_ENCODABLE_GAP_US = (1 << ROLLOVER_SHIFT) - (ROLLOVER_MIN_DISTANCE + 1) * (1 << 12)
+NS_PER_US = 1000
+_UNKNOWN = np.ones(16, bool)
+_UNKNOWN[list(KNOWN_CODES)] = False
+
+
+class Evt3Decoder:
+    """Stateful evt3 decoder for one stream (one sensor); :meth:`reset` on a stream restart."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.y = 0
+        self.time_low = 0
+        self.time_high = 0  # rollover bits << 24 | high << 12, as upstream's timeHigh_
+        self.polarity = 0
+        self.base_x = 0
+        self.has_valid_time = False
+
+    def decode(
+        self, payload: np.ndarray, time_base: int, big_endian: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(x, y, t ns, p ±1) of one packet's payload (uint8 bytes); ``time_base`` is ignored."""
+        del time_base
+        code, val = split_tokens(payload, big_endian, ENCODING)
+        n = int(code.shape[0])
+        start = 0 if self.has_valid_time else self._find_valid_time(code)
+        valid_now = start >= 0
+        if not valid_now:
+            start = n
+        body = code[start:]
+        bad = _UNKNOWN[body]
+        if bad.any():
+            i = start + int(np.argmax(bad))
+            msg = f"{ENCODING}: unsupported code {int(code[i])} at word {i} of {n}"
+            raise DecodeError(msg)
+
+        is_high = code == TIME_HIGH
+        is_low = code == TIME_LOW
+        is_y = code == ADDR_Y
+        is_base = code == VECT_BASE_X
+        is_y[:start] = False  # upstream skips everything but time words before the first valid time
+        is_base[:start] = False
+        high_full = self._high_times(val[is_high])
+        coord = (val & COORD_MASK).astype(np.int64)
+        pol = ((val >> POLARITY_BIT) & 1).astype(np.int64)
+
+        single = np.flatnonzero(body == ADDR_X) + start
+        vec12 = np.flatnonzero(body == VECT_12) + start
+        vec8 = np.flatnonzero(body == VECT_8) + start
+        advance = None
+        if vec12.size or vec8.size:
+            advance = np.zeros(n, np.int64)
+            advance[vec12] = 12
+            advance[vec8] = 8
+            vpos = np.flatnonzero(advance)
+            masks = np.where(advance[vpos] == 12, val[vpos], val[vpos] & 0xFF)
+            base_ref, cadv = self._base_reference(is_base, coord, advance)
+            base = last_value(is_base, base_ref[is_base], self.base_x, vpos) + cadv[vpos] - advance[vpos]
+            vpol = last_value(is_base, pol[is_base], self.polarity, vpos)
+            row, bit, rank, count = vector_events(masks, 12)
+            slot_s, slot_v = emit_order(single, vpos, count, row, rank, n)
+            token = np.empty(slot_s.size + slot_v.size, np.intp)
+            x = np.empty(token.size, np.int64)
+            p = np.empty(token.size, np.int64)
+            token[slot_s], token[slot_v] = single, vpos[row]
+            x[slot_s], x[slot_v] = coord[single], base[row] + bit
+            p[slot_s], p[slot_v] = pol[single], vpol[row]
+        else:
+            token, x, p = single, coord[single], pol[single]
+
+        y = last_value(is_y, coord[is_y], self.y, token)
+        high = last_value(is_high, high_full, self.time_high, token)
+        low = last_value(is_low, val[is_low], self.time_low, token)
+        t = (high | low) * NS_PER_US
+
+        self.has_valid_time = valid_now
+        self.y = last_or(coord[is_y], self.y)
+        self.time_high = last_or(high_full, self.time_high)
+        self.time_low = last_or(val[is_low], self.time_low)
+        self.polarity = last_or(pol[is_base], self.polarity)
+        if advance is None:
+            self.base_x = last_or(coord[is_base], self.base_x)
+        else:
+            self.base_x = (last_or(base_ref[is_base], self.base_x) + int(cadv[-1])) & 0xFFFF
+        return x, y, t, (p.astype(np.int8) << 1) - 1
+
+    @staticmethod
+    def _base_reference(is_base: np.ndarray, coord: np.ndarray, advance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per token: VECT_BASE_X value minus the advances before it, and the inclusive advance sum.
+
+        The base x in force at a vector token j is then ``ref[last base] +
+        (cadv[j] - advance[j])``; before any VECT_BASE_X in the packet, ``ref``
+        is the carried-over base (advances start counting at the packet).
+        """
+        cadv = np.cumsum(advance)
+        ref = np.where(is_base, coord - cadv, 0)
+        return ref, cadv
+
+    def _find_valid_time(self, code: np.ndarray) -> int:
+        """Index after the first TIME_LOW preceded by a TIME_HIGH, or -1 if none (upstream findValidTime)."""
+        highs = np.flatnonzero(code == TIME_HIGH)
+        if highs.size == 0:
+            return -1
+        lows = np.flatnonzero(code[highs[0] :] == TIME_LOW)
+        if lows.size == 0:
+            return -1
+        return int(highs[0] + lows[0] + 1)
+
+    def _high_times(self, highs: np.ndarray) -> np.ndarray:
+        """Full time-high value (rollover bits included) after each TIME_HIGH word."""
+        h = highs.astype(np.int64)
+        prev = np.empty_like(h)
+        if h.size:
+            prev[0] = (self.time_high >> 12) & 0xFFF
+            prev[1:] = h[:-1]
+        wrap = (h < prev) & (prev - h > ROLLOVER_MIN_DISTANCE)
+        rollovers = (self.time_high >> ROLLOVER_SHIFT) + np.cumsum(wrap)
+        return (rollovers << ROLLOVER_SHIFT) | (h << 12)
+
+
+def encode_evt3(x: np.ndarray, y: np.ndarray, t: np.ndarray, p: np.ndarray, time_base: int, big_endian: bool) -> bytes:
+    """evt3 words for time-sorted events: TIME_HIGH / TIME_LOW / ADDR_Y when they change, then ADDR_X.
+
+    Times are sensor µs ``t // 1000`` (the format's resolution) and only their
+    low 24 bits are written: the decoder restores rollovers from the stream, so
+    a stream must start below 2^24 µs (16.78 s), as a Prophesee sensor clock does.
+    Every packet opens with TIME_HIGH, TIME_LOW and ADDR_Y, so packets decode on
+    their own.  ``time_base`` is not used by the format (written to the message only).
+    """
+    del time_base
+    n = int(np.asarray(t).shape[0])
+    if n == 0:
+        return b""
+    us = np.asarray(t, np.int64) // NS_PER_US
+    if us.min() < 0 or np.any(np.diff(us) < 0):
+        msg = "evt3 encoding needs non-negative, time-sorted event times"
+        raise ValueError(msg)
+    jump = int(np.diff(us).max()) if n > 1 else 0
+    if jump >= MAX_ENCODABLE_GAP_US:
+        msg = f"evt3 cannot encode a time jump of {jump} µs (>= {MAX_ENCODABLE_GAP_US}): rollover ambiguous"
+        raise ValueError(msg)
+    x = np.asarray(x, np.int64)
+    y = np.asarray(y, np.int64)
+    if x.max() > COORD_MASK or y.max() > COORD_MASK:
+        msg = f"evt3 coordinates are 11 bits: got x max {x.max()}, y max {y.max()}"
+        raise ValueError(msg)
+    us24 = us & ((1 << ROLLOVER_SHIFT) - 1)
+    high, low = us24 >> 12, us24 & 0xFFF
+    f_high = changed(us >> 12)
+    f_low = changed(low) | f_high
+    word_x = (ADDR_X << 12) | (np.asarray(p) > 0).astype(np.int64) << POLARITY_BIT | x
+    prefix = [(f_high, (TIME_HIGH << 12) | high), (f_low, (TIME_LOW << 12) | low), (changed(y), (ADDR_Y << 12) | y)]
+    return interleave(prefix, word_x, big_endian)

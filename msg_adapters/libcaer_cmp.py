@@ -1,0 +1,116 @@
+"""``libcaer_cmp`` (compressed DAVIS, libcaer_driver's default) payloads of ``EventPacket``.
+
+16-bit words, code in bits 12-15 (layouts as in event_camera_codecs
+``libcaer_cmp_types.h``/``libcaer_cmp_decoder.h``).  Time is
+``t_ns = time_base + ((high << 12) | low) * 1000``: the 24-bit µs offset is
+relative to ``time_base`` and restarts at 0 in every message, while the
+current x, the vector base y and the vector polarity carry over between
+packets (decoder state).  Codes 6-15 are ignored, as upstream does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from msg_adapters.tokens import changed, emit_order, interleave, last_or, last_value, split_tokens, vector_events
+
+__all__ = ["ENCODING", "LibcaerCmpDecoder", "encode_libcaer_cmp"]
+
+ENCODING = "libcaer_cmp"
+TIME_HIGH = 0  # bits 12-23 of the µs offset
+TIME_LOW = 1  # bits 0-11 of the µs offset
+ADDR_X = 2  # x bits 0-10; sets the current x
+ADDR_Y = 3  # y bits 0-10, polarity bit 11; emits one event at the current x
+VECT_BASE_Y = 4  # base y bits 0-10, polarity bit 11
+VECT_8 = 5  # 8-bit valid mask: events at y = base + i; base += 8
+COORD_MASK = 0x7FF
+POLARITY_BIT = 11
+VECT_BITS = 8
+OFFSET_BITS = 24
+NS_PER_US = 1000
+
+
+class LibcaerCmpDecoder:
+    """Stateful libcaer_cmp decoder for one stream; :meth:`reset` on a stream restart."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.x = 0
+        self.base_y = 0
+        self.polarity = 0
+
+    def decode(
+        self, payload: np.ndarray, time_base: int, big_endian: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(x, y, t ns, p ±1) of one packet's payload (uint8 bytes)."""
+        code, val = split_tokens(payload, big_endian, ENCODING)
+        n = int(code.shape[0])
+        is_high = code == TIME_HIGH
+        is_low = code == TIME_LOW
+        is_x = code == ADDR_X
+        is_base = code == VECT_BASE_Y
+        coord = (val & COORD_MASK).astype(np.int64)
+        pol = ((val >> POLARITY_BIT) & 1).astype(np.int64)
+        single = np.flatnonzero(code == ADDR_Y)
+        vpos = np.flatnonzero(code == VECT_8)
+        if vpos.size:
+            # base y at a VECT_8 = last VECT_BASE_Y (or carried) + 8 per VECT_8 since it
+            n8 = np.cumsum(code == VECT_8)
+            ref = coord[is_base] - VECT_BITS * n8[is_base]
+            base = last_value(is_base, ref, self.base_y, vpos) + VECT_BITS * (n8[vpos] - 1)
+            vpol = last_value(is_base, pol[is_base], self.polarity, vpos)
+            row, bit, rank, count = vector_events(val[vpos] & 0xFF, VECT_BITS)
+            slot_s, slot_v = emit_order(single, vpos, count, row, rank, n)
+            token = np.empty(slot_s.size + slot_v.size, np.intp)
+            y = np.empty(token.size, np.int64)
+            p = np.empty(token.size, np.int64)
+            token[slot_s], token[slot_v] = single, vpos[row]
+            y[slot_s], y[slot_v] = coord[single], base[row] + bit
+            p[slot_s], p[slot_v] = pol[single], vpol[row]
+            self.base_y = (last_or(ref, self.base_y) + VECT_BITS * int(n8[-1])) & 0xFFFF
+        else:
+            token, y, p = single, coord[single], pol[single]
+            self.base_y = last_or(coord[is_base], self.base_y)
+        x = last_value(is_x, coord[is_x], self.x, token)
+        high = last_value(is_high, val[is_high].astype(np.int64) << 12, 0, token)
+        low = last_value(is_low, val[is_low], 0, token)
+        t = (high | low) * NS_PER_US + int(time_base)
+        self.x = last_or(coord[is_x], self.x)
+        self.polarity = last_or(pol[is_base], self.polarity)
+        return x, y, t, (p.astype(np.int8) << 1) - 1
+
+
+def encode_libcaer_cmp(
+    x: np.ndarray, y: np.ndarray, t: np.ndarray, p: np.ndarray, time_base: int, big_endian: bool
+) -> bytes:
+    """libcaer_cmp words for time-sorted events: TIME_HIGH / TIME_LOW / ADDR_X when they change, then ADDR_Y.
+
+    The µs offset ``(t - time_base) // 1000`` (the format's resolution) must lie
+    in ``[0, 2^24)``; the first event always writes the time words and its x, so
+    a packet decodes without state from earlier packets.
+    """
+    n = int(np.asarray(t).shape[0])
+    if n == 0:
+        return b""
+    off = (np.asarray(t, np.int64) - int(time_base)) // NS_PER_US
+    if off.min() < 0 or off.max() >= 1 << OFFSET_BITS or np.any(np.diff(off) < 0):
+        msg = (
+            f"libcaer_cmp needs time-sorted µs offsets from time_base in [0, 2^24), "
+            f"got {int(off.min())}..{int(off.max())}"
+        )
+        raise ValueError(msg)
+    x = np.asarray(x, np.int64)
+    y = np.asarray(y, np.int64)
+    if x.max() > COORD_MASK or y.max() > COORD_MASK:
+        msg = f"libcaer_cmp coordinates are 11 bits: got x max {x.max()}, y max {y.max()}"
+        raise ValueError(msg)
+    high, low = off >> 12, off & 0xFFF
+    word_y = (ADDR_Y << 12) | (np.asarray(p) > 0).astype(np.int64) << POLARITY_BIT | y
+    prefix = [
+        (changed(high), (TIME_HIGH << 12) | high),
+        (changed(low), (TIME_LOW << 12) | low),
+        (changed(x), (ADDR_X << 12) | x),
+    ]
+    return interleave(prefix, word_y, big_endian)

@@ -1,0 +1,25 @@
+# depth_node for a DAVIS346 (346 x 260): MVSEC bags (dvs_msgs/msg/EventArray on /davis/left/events)
+# or a live camera through libcaer_driver (event_camera_msgs/msg/EventPacket, libcaer_cmp);
+# events_type auto picks whichever is published.  For libcaer_driver's default topic use
+#   ros2 run e2depth_ros depth_node --ros-args --params-file params/davis346.yaml -r /davis/left/events:=/event_camera/events
+depth_node:
+  ros__parameters:
+    checkpoint: ""                  # empty = the shipped model in models/
+    device: cpu                     # cpu, cuda, cuda:N
+    precision: fp32
+    events_topic: /davis/left/events
+    events_type: auto
+    reliability: best_effort        # both drivers publish best-effort; a reliable subscriber would get nothing
+    qos_depth: 100
+    frame_id: ""                    # empty = frame_id of the event messages (MVSEC: none; libcaer_driver: camera)
+    window_ms: 50.0                 # the paper's 20 Hz windows
+    num_bins: 5
+    width: 346
+    height: 260
+    max_depth: 80.0                 # MVSEC / DENSE clip distance
+    alpha: 3.70378
+    max_backlog_windows: 4
+    backlog_policy: drop_oldest
+    reset_on_time_jump_s: 1.0
+    publish_color: true
+    stats_period_s: 5.0

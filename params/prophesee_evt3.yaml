@@ -1,0 +1,24 @@
+# depth_node for a Prophesee camera through metavision_driver (event_camera_msgs/msg/EventPacket,
+# encoding evt3, topic /event_camera/events).  evt3 carries sensor time only (no epoch): the depth
+# stamps are sensor time, and a driver restart shows up as a time jump that resets the state.
+depth_node:
+  ros__parameters:
+    checkpoint: ""
+    device: cpu
+    precision: fp32
+    events_topic: /event_camera/events
+    events_type: event_camera_msgs/msg/EventPacket
+    reliability: best_effort
+    qos_depth: 1000                 # metavision_driver sends ~1 packet/ms by default
+    frame_id: ""
+    window_ms: 50.0
+    num_bins: 5
+    width: 0                        # 0 = from the messages (e.g. 1280 x 720 for an IMX636)
+    height: 0
+    max_depth: 80.0
+    alpha: 3.70378
+    max_backlog_windows: 2          # large sensors: keep latency low rather than queue
+    backlog_policy: drop_oldest
+    reset_on_time_jump_s: 1.0
+    publish_color: true
+    stats_period_s: 5.0

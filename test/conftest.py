@@ -1,0 +1,163 @@
+"""Shared pytest fixtures: an isolated ROS 2 environment for subprocesses and a spawner for them.
+
+Tests that start ROS processes must not hear, or be heard by, any other ROS graph on
+the machine (other test runs, other developers). Use:
+
+``ros_env`` (dict)
+    A copy of ``os.environ`` for ``subprocess`` with a ``ROS_DOMAIN_ID`` unique to this
+    test (derived from the pytest pid and a counter), ``ROS_AUTOMATIC_DISCOVERY_RANGE=
+    LOCALHOST`` (loopback only), ``ROS_LOG_DIR`` in the test's ``tmp_path`` and the
+    repository on ``PYTHONPATH``. Pass it as ``env=`` to every process of one graph.
+
+``ros_spawn`` (factory)
+    ``proc = ros_spawn([sys.executable, "-m", "e2depth_ros.node.depth_node", "--ros-args", ...])``
+    starts a process with ``ros_env`` (or ``env=`` given), stdout and stderr merged and
+    read in the background. ``proc.wait_for(r"regex", timeout=20)`` returns the first
+    matching line (raises ``AssertionError`` with the output so far on timeout or exit),
+    ``proc.output()`` is everything read so far, ``proc.stop()`` sends SIGINT, waits,
+    kills if needed and returns the exit code. Every spawned process is stopped at
+    teardown, so a failing test leaves nothing running.
+
+``unique_topic(name)``
+    ``/e2d_<pid>_<n>/<name>``: a topic name no other test run uses.
+
+Every test file has a unique basename (pytest runs with ``--import-mode=importlib``).
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import queue
+import re
+import signal
+import subprocess
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+#: ROS 2 domain ids that map to valid UDP ports on Linux (0..101); 0 is left to interactive use
+_DOMAIN_IDS = 101
+_counter = itertools.count()
+
+
+def _next_domain_id() -> int:
+    return 1 + (os.getpid() * 7 + next(_counter)) % _DOMAIN_IDS
+
+
+@pytest.fixture
+def ros_env(tmp_path: Path) -> dict[str, str]:
+    """Environment for the ROS subprocesses of one test: own domain, loopback discovery, own log dir."""
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(_next_domain_id())
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_LOCALHOST_ONLY", None)  # deprecated in Jazzy; conflicts with the range above
+    env.pop("ROS_STATIC_PEERS", None)
+    log_dir = tmp_path / "ros_log"
+    log_dir.mkdir(exist_ok=True)
+    env["ROS_LOG_DIR"] = str(log_dir)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), *filter(None, [env.get("PYTHONPATH")])])
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+@pytest.fixture
+def unique_topic() -> Callable[[str], str]:
+    """Make topic names unique to this test run (``/e2d_<pid>_<n>/<name>``)."""
+    prefix = f"/e2d_{os.getpid()}_{next(_counter)}"
+    return lambda name: f"{prefix}/{name.lstrip('/')}"
+
+
+class RosProcess:
+    """A subprocess whose merged stdout/stderr is collected line by line in a background thread."""
+
+    def __init__(self, argv: Sequence[str | os.PathLike[str]], env: dict[str, str], cwd: Path | None = None) -> None:
+        self.argv = [str(a) for a in argv]
+        self.proc = subprocess.Popen(self.argv, env=env, cwd=cwd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True, bufsize=1, start_new_session=True)
+        self._lines: queue.Queue[str | None] = queue.Queue()
+        self._seen: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self._lines.put(line.rstrip("\n"))
+        self._lines.put(None)
+
+    def _drain(self, timeout: float) -> str | None:
+        line = self._lines.get(timeout=timeout)
+        if line is not None:
+            self._seen.append(line)
+        return line
+
+    def output(self) -> str:
+        """Everything the process printed so far."""
+        while True:
+            try:
+                if self._drain(0) is None:
+                    break
+            except queue.Empty:
+                break
+        return "\n".join(self._seen)
+
+    def wait_for(self, pattern: str, timeout: float = 30.0) -> str:
+        """The first new line matching ``pattern``; fail with the output if it exits or time runs out."""
+        regex = re.compile(pattern)
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise AssertionError(f"no line matching {pattern!r} within {timeout} s from {self.argv}:\n"
+                                     f"{self.output()}")
+            try:
+                line = self._drain(min(left, 0.5))
+            except queue.Empty:
+                continue
+            if line is None:
+                raise AssertionError(f"{self.argv} exited ({self.proc.wait()}) before printing {pattern!r}:\n"
+                                     f"{self.output()}")
+            if regex.search(line):
+                return line
+
+    def wait(self, timeout: float = 30.0) -> int:
+        """Exit code once the process ends by itself (killed and failed if it takes longer)."""
+        try:
+            return self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.stop()
+            raise AssertionError(f"{self.argv} still running after {timeout} s:\n{self.output()}") from None
+
+    def stop(self, timeout: float = 10.0) -> int:
+        """SIGINT (a clean rclpy shutdown), then SIGKILL after ``timeout`` s; the exit code."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+        self._reader.join(timeout=5)
+        return self.proc.returncode
+
+
+@pytest.fixture
+def ros_spawn(ros_env: dict[str, str]) -> Iterator[Callable[..., RosProcess]]:
+    """Factory for ``RosProcess``es sharing this test's ``ros_env``; all are stopped at teardown."""
+    started: list[RosProcess] = []
+
+    def spawn(argv: Sequence[str | os.PathLike[str]], env: dict[str, str] | None = None,
+              cwd: Path | None = None) -> RosProcess:
+        proc = RosProcess(argv, env if env is not None else ros_env, cwd)
+        started.append(proc)
+        return proc
+
+    yield spawn
+    for proc in reversed(started):
+        proc.stop()
+

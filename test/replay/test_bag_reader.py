@@ -1,0 +1,145 @@
+"""GroundTruthBag on tiny bags written here with rosbags; bad bags -> one-line BagError."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from e2depth_ros.errors import BagError
+from e2depth_ros.evaluation.bag import DepthImage, EventMessage, GroundTruthBag, image_to_depth_m
+from e2depth_ros.types import EventBatch
+
+W, H = 32, 24
+T0 = 1_500_000_000 * 10**9
+DVS_MSGS = {
+    "dvs_msgs/msg/Event": "uint16 x\nuint16 y\nbuiltin_interfaces/Time ts\nbool polarity\n",
+    "dvs_msgs/msg/EventArray": "std_msgs/Header header\nuint32 height\nuint32 width\ndvs_msgs/Event[] events\n",
+}
+
+
+def _typestore():  # noqa: ANN202
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    types: dict = {}
+    for name, text in DVS_MSGS.items():
+        types.update(get_types_from_msg(text, name))
+    store.register(types)
+    return store
+
+
+def image_cdr(store, stamp_ns: int, depth: np.ndarray) -> bytes:  # noqa: ANN001
+    """sensor_msgs/Image 32FC1 serialised by rosbags (an independent serializer)."""
+    from rosbags.typesys.stores.ros2_humble import builtin_interfaces__msg__Time as Time
+    from rosbags.typesys.stores.ros2_humble import sensor_msgs__msg__Image as Image
+    from rosbags.typesys.stores.ros2_humble import std_msgs__msg__Header as Header
+
+    h, w = depth.shape
+    data = np.ascontiguousarray(depth, "<f4").view(np.uint8).reshape(-1)
+    msg = Image(Header(Time(stamp_ns // 10**9, stamp_ns % 10**9), "cam"), h, w, "32FC1", 0, w * 4, data)
+    return bytes(store.serialize_cdr(msg, "sensor_msgs/msg/Image"))
+
+
+def write_bag(path: Path, event_batches: list[EventBatch], depth: list[tuple[int, np.ndarray]], **topics: str) -> Path:
+    """An mcap bag in the converted-MVSEC layout; events as raw CDR from our encoder."""
+    import msg_adapters
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    store = _typestore()
+    ev_topic = topics.get("events_topic", "/davis/left/events")
+    d_topic = topics.get("depth_topic", "/davis/left/depth_image_raw")
+    items = [(int(b.t[0]), "e", msg_adapters.encode_event_array(b)) for b in event_batches]
+    items += [(s + 1_000_000, "d", image_cdr(store, s, d)) for s, d in depth]  # GT recorded 1 ms late
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        ev = writer.add_connection(ev_topic, "dvs_msgs/msg/EventArray", typestore=store)
+        dc = writer.add_connection(d_topic, "sensor_msgs/msg/Image", typestore=store)
+        for stamp, kind, raw in sorted(items, key=lambda i: i[0]):
+            writer.write(ev if kind == "e" else dc, stamp, raw)
+    return path
+
+
+def random_batches(rng: np.random.Generator, t_start: int, t_end: int, n_batches: int, per_batch: int) -> list:
+    t = np.sort(rng.integers(t_start, t_end, n_batches * per_batch)).astype(np.int64)
+    x = rng.integers(0, W, t.size).astype(np.uint16)
+    y = rng.integers(0, H, t.size).astype(np.uint16)
+    p = rng.choice(np.array([-1, 1], np.int8), t.size)
+    full = EventBatch(x, y, t, p, W, H, "cam")
+    return [full.slice(i * per_batch, (i + 1) * per_batch) for i in range(n_batches)]
+
+
+@pytest.fixture
+def tiny_bag(tmp_path: Path) -> tuple[Path, list, list]:
+    rng = np.random.default_rng(3)
+    batches = random_batches(rng, T0, T0 + 150_000_000, 6, 200)
+    depth = [(T0 + k * 50_000_000, rng.uniform(2, 60, (H, W)).astype(np.float32)) for k in (1, 2, 3)]
+    return write_bag(tmp_path / "tiny", batches, depth), batches, depth
+
+
+def test_stream_yields_raw_events_and_depth_in_bag_order(tiny_bag) -> None:  # noqa: ANN001
+    import msg_adapters
+
+    path, batches, depth = tiny_bag
+    with GroundTruthBag(path) as bag:
+        assert bag.events_type == "dvs_msgs/msg/EventArray"
+        items = list(bag.stream())
+        np.testing.assert_array_equal(bag.depth_stamps(), [s for s, _ in depth])
+    events = [i for i in items if isinstance(i, EventMessage)]
+    frames = [i for i in items if isinstance(i, DepthImage)]
+    assert len(events) == len(batches) and len(frames) == len(depth)
+    for msg, batch in zip(events, batches, strict=True):
+        assert msg.raw == msg_adapters.encode_event_array(batch)  # bytes untouched
+    for frame, (stamp, d) in zip(frames, depth, strict=True):
+        assert frame.stamp_ns == stamp  # header stamp, not the bag's record time
+        np.testing.assert_array_equal(frame.depth_m, d)
+
+
+def test_bag_file_path_works_too(tiny_bag) -> None:  # noqa: ANN001
+    path = tiny_bag[0]
+    mcap = next(path.glob("*.mcap"))
+    with GroundTruthBag(mcap) as bag:
+        assert bag.message_counts == {"/davis/left/events": 6, "/davis/left/depth_image_raw": 3}
+
+
+def test_missing_topic_names_the_topics(tiny_bag) -> None:  # noqa: ANN001
+    with pytest.raises(BagError, match=r"has no topic '/dvs/events'; topics: \['/davis/left/depth_image_raw'"):
+        GroundTruthBag(tiny_bag[0], events_topic="/dvs/events")
+
+
+def test_wrong_type_on_depth_topic(tiny_bag) -> None:  # noqa: ANN001
+    with pytest.raises(BagError, match="depth topic '/davis/left/events' .* has type 'dvs_msgs/msg/EventArray'"):
+        GroundTruthBag(tiny_bag[0], depth_topic="/davis/left/events")
+
+
+def test_missing_and_garbage_bags(tmp_path: Path) -> None:
+    with pytest.raises(BagError, match="does not exist"):
+        GroundTruthBag(tmp_path / "nope.mcap")
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 4)
+    with pytest.raises(BagError, match="junk.mcap"):
+        with GroundTruthBag(junk) as bag:
+            list(bag.stream())
+
+
+def test_truncated_bag_raises_bag_error(tiny_bag, tmp_path: Path) -> None:  # noqa: ANN001
+    mcap = next(tiny_bag[0].glob("*.mcap"))
+    cut = tmp_path / "cut.mcap"
+    data = mcap.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    with pytest.raises(BagError, match="cut.mcap"):
+        with GroundTruthBag(cut) as bag:
+            list(bag.stream())
+
+
+def test_image_conversion_step_padding_endianness_and_16uc1() -> None:
+    depth = np.array([[1.5, np.inf], [-2.0, 40.0]], np.float32)
+    rows = [np.concatenate([depth[r].astype(">f4").view(np.uint8), np.zeros(3, np.uint8)]) for r in range(2)]
+    got = image_to_depth_m("32FC1", 2, 2, 11, True, np.concatenate(rows))
+    np.testing.assert_array_equal(got, [[1.5, np.nan], [np.nan, 40.0]])
+    mm = np.array([[0, 1500], [2000, 65535]], "<u2").view(np.uint8).reshape(-1)
+    np.testing.assert_allclose(image_to_depth_m("16UC1", 2, 2, 4, False, mm), [[np.nan, 1.5], [2.0, 65.535]])
+    with pytest.raises(BagError, match="encoding 'rgb8' is not supported"):
+        image_to_depth_m("rgb8", 2, 2, 6, False, np.zeros(12, np.uint8))
+    with pytest.raises(BagError, match="step 8 does not fit 12 data bytes"):
+        image_to_depth_m("32FC1", 2, 2, 8, False, np.zeros(12, np.uint8))
