@@ -3,6 +3,7 @@
 
 PYTHON ?= python3
 VENV ?= .venv
+TESTS ?= test
 PYTEST_ARGS ?=
 SETUP_ARGS ?=
 VPY := $(VENV)/bin/python
@@ -13,7 +14,7 @@ help:
 	@echo "make setup   create/update $(VENV): torch, ROS 2 wheels, interface packages, e2depth_ros (editable)"
 	@echo "            (SETUP_ARGS=--force reruns every step; see python3 scripts/setup_env.py --help)"
 	@echo "make demo    setup, then the built-in end-to-end demo (e2depth demo)"
-	@echo "make test    setup, then pytest over test/ (PYTEST_ARGS=... to pass options)"
+	@echo "make test    setup, then pytest over test/ (TESTS=test/setup to narrow, PYTEST_ARGS=... for options)"
 	@echo "make lint    setup, then ruff check"
 	@echo "make clean   remove build/ (the cmake trees and setup logs; .venv stays)"
 
@@ -21,7 +22,7 @@ setup:
 	@$(PYTHON) scripts/setup_env.py --venv $(VENV) $(SETUP_ARGS)
 
 test: setup
-	@$(VPY) -m pytest test $(PYTEST_ARGS); rc=$$?; \
+	@$(VPY) -m pytest $(TESTS) $(PYTEST_ARGS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests" >&2; fi; exit $$rc
 
 demo: setup

@@ -30,6 +30,13 @@ def _files(pattern: str) -> list[str]:
     return sorted(str(p.relative_to(HERE)) for p in HERE.glob(pattern) if p.is_file())
 
 
+#: share/e2depth_ros/<folder> contents (a folder with no files is left out)
+DATA_FOLDERS = {
+    "params": _files("params/*.yaml"),
+    "models": _files("models/*"),
+    "launch": _files("launch/*.launch.py"),
+}
+
 setup(
     name=PACKAGE,
     version="0.1.0",
@@ -37,9 +44,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/params", _files("params/*.yaml")),
-        (f"share/{PACKAGE}/models", _files("models/*")),
-        (f"share/{PACKAGE}/launch", _files("launch/*.launch.py")),
+        *((f"share/{PACKAGE}/{folder}", files) for folder, files in DATA_FOLDERS.items() if files),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

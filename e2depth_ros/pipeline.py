@@ -14,8 +14,9 @@ in the order ``ingest`` returned them; a window that will never be inferred must
 be passed to :meth:`drop`, so that a state reset it carried is not lost.
 
 The recurrent state is reset before the first inferred window after a stream
-discontinuity: an event-time jump (backwards, or a gap above ``max_gap_ns``), a
-change of sensor size, or :meth:`request_reset`.  Every reset is counted by reason.
+discontinuity: an event-time jump (backwards, or a gap above ``max_gap_ns``) or a
+change of sensor size (both detected by the windower, which marks the window), or
+:meth:`request_reset`.  Every reset is counted by reason.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import numpy as np
 
 from e2depth_ros.errors import ConfigError, DecodeError
 from e2depth_ros.events.voxel_grid import VoxelGridBuilder
-from e2depth_ros.events.windowing import FixedDurationWindower
+from e2depth_ros.events.windowing import DEFAULT_MAX_GAP_NS, FixedDurationWindower
 from e2depth_ros.types import DepthFrame, EventBatch, Window
 
 if TYPE_CHECKING:
@@ -55,7 +56,8 @@ class PipelineCounters:
 
     ``windows == windows_inferred + windows_dropped + (windows not yet inferred)``.
     ``dropped_events`` adds the decoder's out-of-geometry events and the voxel
-    builder's (events outside a configured ``width``/``height``).
+    builder's (events outside a configured ``width``/``height``); ``seq_gaps``
+    counts EventPackets whose ``seq`` did not follow the previous one (lost messages).
     """
 
     messages: int = 0
@@ -67,6 +69,7 @@ class PipelineCounters:
     windows_dropped: int = 0
     state_resets: int = 0
     resets_by_reason: dict[str, int] = field(default_factory=dict)
+    seq_gaps: int = 0
     last_decode_error: str = ""
 
     def snapshot(self) -> PipelineCounters:
@@ -101,7 +104,7 @@ class DepthPipeline:
         *,
         events_type: str | None = None,
         window_ns: int = 50_000_000,
-        max_gap_ns: int = 1_000_000_000,
+        max_gap_ns: int = DEFAULT_MAX_GAP_NS,
         num_bins: int = 5,
         width: int = 0,
         height: int = 0,
@@ -130,7 +133,8 @@ class DepthPipeline:
         self._seq = 0
         self._sensor_size: tuple[int, int] | None = None
         self._last_end_ns: int | None = None
-        self._mark_next: str | None = None
+        self._mark_next: Reason | None = None
+        self._size_change: Reason | None = None
         self._carry_reset: tuple[int, Reason] | None = None
         self._builder: VoxelGridBuilder | None = None
         self._grid_size: tuple[int, int] | None = None
@@ -172,10 +176,12 @@ class DepthPipeline:
         with self._lock:
             self._counters.events += len(batch)
             self._counters.dropped_events += batch.dropped
-            if self._sensor_size is not None and size != self._sensor_size:
-                log.info("sensor size changed from %s to %s: restarting the windows", self._sensor_size, size)
-                self._restart_stream((RESET_SENSOR_SIZE, f"sensor size {self._sensor_size} -> {size}"))
-            self._sensor_size = size
+            if self._sensor_size is not None and size != self._sensor_size and len(batch):
+                # the windower closes the pending window and marks the next one as a discontinuity
+                log.info("sensor size changed from %s to %s", self._sensor_size, size)
+                self._size_change = (RESET_SENSOR_SIZE, f"sensor size {self._sensor_size} -> {size}")
+            if len(batch):
+                self._sensor_size = size
         return self._track(self._windower.push(batch))
 
     def flush(self) -> list[Window]:
@@ -201,6 +207,7 @@ class DepthPipeline:
         if self._decoder is not None:
             self._decoder.reset()
         self._mark_next = reason
+        self._size_change = None
         self._last_end_ns = None
 
     def _track(self, windows: list[Window]) -> list[Window]:
@@ -211,6 +218,8 @@ class DepthPipeline:
                 if self._mark_next is not None:
                     reason, self._mark_next = self._mark_next, None
                     w = replace(w, discontinuity=True)
+                elif w.discontinuity and self._size_change is not None:
+                    reason, self._size_change = self._size_change, None
                 elif w.discontinuity and self._last_end_ns is not None:
                     gap_s = (w.t_start_ns - self._last_end_ns) / 1e9
                     if gap_s < 0:
@@ -280,7 +289,10 @@ class DepthPipeline:
     def counters(self) -> PipelineCounters:
         """A consistent copy of the counters (safe from any thread)."""
         with self._lock:
-            return self._counters.snapshot()
+            snap = self._counters.snapshot()
+        if self._decoder is not None:
+            snap.seq_gaps = self._decoder.seq_gaps
+        return snap
 
 
 def _event_mask(events: EventBatch, width: int, height: int) -> np.ndarray:

@@ -15,7 +15,18 @@ from __future__ import annotations
 import numpy as np
 
 from e2depth_ros.errors import DecodeError
-from msg_adapters.tokens import changed, emit_order, interleave, last_or, last_value, split_tokens, vector_events
+from msg_adapters.tokens import (
+    changed,
+    counts_at,
+    emit_order,
+    in_chunks,
+    interleave,
+    last_or,
+    last_value,
+    lookup,
+    split_tokens,
+    vector_events,
+)
 
 __all__ = ["ENCODING", "Evt3Decoder", "encode_evt3"]
 
@@ -73,82 +84,72 @@ class Evt3Decoder:
     def decode(
         self, payload: np.ndarray, time_base: int, big_endian: bool
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(x, y, t ns, p ±1) of one packet's payload (uint8 bytes); ``time_base`` is ignored."""
+        """(x, y, t ns, p ±1) of one packet's payload (uint8 bytes); ``time_base`` is ignored.
+
+        The whole packet is validated before any state changes, so a DecodeError leaves the stream state intact.
+        """
         del time_base
         code, val = split_tokens(payload, big_endian, ENCODING)
         n = int(code.shape[0])
         start = 0 if self.has_valid_time else self._find_valid_time(code)
-        valid_now = start >= 0
-        if not valid_now:
-            start = n
-        body = code[start:]
-        bad = _UNKNOWN[body]
+        found = start >= 0
+        start = start if found else n
+        bad = _UNKNOWN[code[start:]]
         if bad.any():
             i = start + int(np.argmax(bad))
             msg = f"{ENCODING}: unsupported code {int(code[i])} at word {i} of {n}"
             raise DecodeError(msg)
+        if start:
+            # upstream skips everything but the time words before the first valid time
+            code = code.copy()
+            head = code[:start]
+            head[(head != TIME_HIGH) & (head != TIME_LOW)] = CONTINUED_4
+        self.has_valid_time = found
+        x, y, t_us, p = in_chunks(code, val, self._decode_words)
+        return x, y, t_us * NS_PER_US, (p.astype(np.int8) << 1) - 1
 
-        is_high = code == TIME_HIGH
-        is_low = code == TIME_LOW
-        is_y = code == ADDR_Y
+    def _decode_words(self, code: np.ndarray, val: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(x, y, t µs, p 0/1) of a run of words (words before the first valid time already neutralised)."""
+        n = int(code.shape[0])
+        highs = self._high_times(np.compress(code == TIME_HIGH, val))
+        lows = np.compress(code == TIME_LOW, val)
+        single = np.flatnonzero(code == ADDR_X)
         is_base = code == VECT_BASE_X
-        is_y[:start] = False  # upstream skips everything but time words before the first valid time
-        is_base[:start] = False
-        high_full = self._high_times(val[is_high])
-        coord = (val & COORD_MASK).astype(np.int64)
-        pol = ((val >> POLARITY_BIT) & 1).astype(np.int64)
-
-        single = np.flatnonzero(body == ADDR_X) + start
-        vec12 = np.flatnonzero(body == VECT_12) + start
-        vec8 = np.flatnonzero(body == VECT_8) + start
-        advance = None
-        if vec12.size or vec8.size:
+        bases = np.compress(is_base, val)
+        is_vec12, is_vec8 = code == VECT_12, code == VECT_8
+        if is_vec12.any() or is_vec8.any():
             advance = np.zeros(n, np.int64)
-            advance[vec12] = 12
-            advance[vec8] = 8
+            advance[is_vec12] = 12
+            advance[is_vec8] = 8
             vpos = np.flatnonzero(advance)
             masks = np.where(advance[vpos] == 12, val[vpos], val[vpos] & 0xFF)
-            base_ref, cadv = self._base_reference(is_base, coord, advance)
-            base = last_value(is_base, base_ref[is_base], self.base_x, vpos) + cadv[vpos] - advance[vpos]
-            vpol = last_value(is_base, pol[is_base], self.polarity, vpos)
+            # base x at a vector word = last VECT_BASE_X (or carried) + the advances since it
+            cadv = np.cumsum(advance)
+            ref = (bases & COORD_MASK).astype(np.int64) - cadv[is_base]
+            base = last_value(is_base, ref, self.base_x, vpos) + cadv[vpos] - advance[vpos]
+            vpol = last_value(is_base, bases >> POLARITY_BIT, self.polarity, vpos)
             row, bit, rank, count = vector_events(masks, 12)
             slot_s, slot_v = emit_order(single, vpos, count, row, rank, n)
             token = np.empty(slot_s.size + slot_v.size, np.intp)
             x = np.empty(token.size, np.int64)
             p = np.empty(token.size, np.int64)
+            words = val[single]
             token[slot_s], token[slot_v] = single, vpos[row]
-            x[slot_s], x[slot_v] = coord[single], base[row] + bit
-            p[slot_s], p[slot_v] = pol[single], vpol[row]
+            x[slot_s], x[slot_v] = words & COORD_MASK, base[row] + bit
+            p[slot_s], p[slot_v] = words >> POLARITY_BIT, vpol[row]
+            self.base_x = (last_or(ref, self.base_x) + int(cadv[-1])) & 0xFFFF
         else:
-            token, x, p = single, coord[single], pol[single]
-
-        y = last_value(is_y, coord[is_y], self.y, token)
-        high = last_value(is_high, high_full, self.time_high, token)
-        low = last_value(is_low, val[is_low], self.time_low, token)
-        t = (high | low) * NS_PER_US
-
-        self.has_valid_time = valid_now
-        self.y = last_or(coord[is_y], self.y)
-        self.time_high = last_or(high_full, self.time_high)
-        self.time_low = last_or(val[is_low], self.time_low)
-        self.polarity = last_or(pol[is_base], self.polarity)
-        if advance is None:
-            self.base_x = last_or(coord[is_base], self.base_x)
-        else:
-            self.base_x = (last_or(base_ref[is_base], self.base_x) + int(cadv[-1])) & 0xFFFF
-        return x, y, t, (p.astype(np.int8) << 1) - 1
-
-    @staticmethod
-    def _base_reference(is_base: np.ndarray, coord: np.ndarray, advance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per token: VECT_BASE_X value minus the advances before it, and the inclusive advance sum.
-
-        The base x in force at a vector token j is then ``ref[last base] +
-        (cadv[j] - advance[j])``; before any VECT_BASE_X in the packet, ``ref``
-        is the carried-over base (advances start counting at the packet).
-        """
-        cadv = np.cumsum(advance)
-        ref = np.where(is_base, coord - cadv, 0)
-        return ref, cadv
+            words = val[single]
+            token, x, p = single, words & COORD_MASK, words >> POLARITY_BIT
+            self.base_x = last_or(bases & COORD_MASK, self.base_x)
+        self.polarity = last_or(bases >> POLARITY_BIT, self.polarity)
+        ys = np.compress(code == ADDR_Y, val) & COORD_MASK
+        n_y, n_high, n_low = counts_at(code, (ADDR_Y, TIME_HIGH, TIME_LOW), token)
+        y = lookup(n_y, ys, self.y)
+        t_us = lookup(n_high, highs, self.time_high) | lookup(n_low, lows, self.time_low)
+        self.y, self.time_low = last_or(ys, self.y), last_or(lows, self.time_low)
+        self.time_high = last_or(highs, self.time_high)
+        return x, y, t_us, p
 
     def _find_valid_time(self, code: np.ndarray) -> int:
         """Index after the first TIME_LOW preceded by a TIME_HIGH, or -1 if none (upstream findValidTime)."""

@@ -31,7 +31,7 @@ def make_batch(
     n_out = int(np.count_nonzero(outside))
     if n_out:
         keep = ~outside
-        x, y, t, p = x[keep], y[keep], t[keep], p[keep]
+        x, y, t, p = (np.compress(keep, a) for a in (x, y, t, p))
     x = x.astype(np.uint16, copy=False)
     y = y.astype(np.uint16, copy=False)
     return EventBatch(x, y, t, p, int(width), int(height), frame_id, int(stamp_ns), int(dropped) + n_out)

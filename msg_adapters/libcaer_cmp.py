@@ -12,7 +12,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from msg_adapters.tokens import changed, emit_order, interleave, last_or, last_value, split_tokens, vector_events
+from msg_adapters.tokens import (
+    changed,
+    counts_at,
+    emit_order,
+    in_chunks,
+    interleave,
+    last_or,
+    last_value,
+    lookup,
+    running_count,
+    split_tokens,
+    vector_events,
+)
 
 __all__ = ["ENCODING", "LibcaerCmpDecoder", "encode_libcaer_cmp"]
 
@@ -40,46 +52,60 @@ class LibcaerCmpDecoder:
         self.x = 0
         self.base_y = 0
         self.polarity = 0
+        self._high = 0  # time words: restart at 0 in every packet
+        self._low = 0
 
     def decode(
         self, payload: np.ndarray, time_base: int, big_endian: bool
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(x, y, t ns, p ±1) of one packet's payload (uint8 bytes)."""
         code, val = split_tokens(payload, big_endian, ENCODING)
+        self._high = self._low = 0
+        x, y, t_us, p = in_chunks(code, val, self._decode_words)
+        t = t_us * NS_PER_US
+        t += int(time_base)
+        return x, y, t, (p.astype(np.int8) << 1) - 1
+
+    def _decode_words(self, code: np.ndarray, val: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(x, y, t µs offset, p 0/1) of a run of words, updating the decoder state."""
         n = int(code.shape[0])
-        is_high = code == TIME_HIGH
-        is_low = code == TIME_LOW
-        is_x = code == ADDR_X
-        is_base = code == VECT_BASE_Y
-        coord = (val & COORD_MASK).astype(np.int64)
-        pol = ((val >> POLARITY_BIT) & 1).astype(np.int64)
         single = np.flatnonzero(code == ADDR_Y)
-        vpos = np.flatnonzero(code == VECT_8)
-        if vpos.size:
+        is_base = code == VECT_BASE_Y
+        bases = np.compress(is_base, val)
+        is_v8 = code == VECT_8
+        if is_v8.any():
             # base y at a VECT_8 = last VECT_BASE_Y (or carried) + 8 per VECT_8 since it
-            n8 = np.cumsum(code == VECT_8)
-            ref = coord[is_base] - VECT_BITS * n8[is_base]
+            vpos = np.flatnonzero(is_v8)
+            n8 = running_count(is_v8)
+            ref = (bases & COORD_MASK).astype(np.int64) - VECT_BITS * n8[is_base]
             base = last_value(is_base, ref, self.base_y, vpos) + VECT_BITS * (n8[vpos] - 1)
-            vpol = last_value(is_base, pol[is_base], self.polarity, vpos)
+            vpol = last_value(is_base, bases >> POLARITY_BIT, self.polarity, vpos)
             row, bit, rank, count = vector_events(val[vpos] & 0xFF, VECT_BITS)
             slot_s, slot_v = emit_order(single, vpos, count, row, rank, n)
             token = np.empty(slot_s.size + slot_v.size, np.intp)
             y = np.empty(token.size, np.int64)
             p = np.empty(token.size, np.int64)
+            words = val[single]
             token[slot_s], token[slot_v] = single, vpos[row]
-            y[slot_s], y[slot_v] = coord[single], base[row] + bit
-            p[slot_s], p[slot_v] = pol[single], vpol[row]
+            y[slot_s], y[slot_v] = words & COORD_MASK, base[row] + bit
+            p[slot_s], p[slot_v] = words >> POLARITY_BIT, vpol[row]
             self.base_y = (last_or(ref, self.base_y) + VECT_BITS * int(n8[-1])) & 0xFFFF
         else:
-            token, y, p = single, coord[single], pol[single]
-            self.base_y = last_or(coord[is_base], self.base_y)
-        x = last_value(is_x, coord[is_x], self.x, token)
-        high = last_value(is_high, val[is_high].astype(np.int64) << 12, 0, token)
-        low = last_value(is_low, val[is_low], 0, token)
-        t = (high | low) * NS_PER_US + int(time_base)
-        self.x = last_or(coord[is_x], self.x)
-        self.polarity = last_or(pol[is_base], self.polarity)
-        return x, y, t, (p.astype(np.int8) << 1) - 1
+            words = val[single]
+            token, y, p = single, words & COORD_MASK, words >> POLARITY_BIT
+            self.base_y = last_or(bases & COORD_MASK, self.base_y)
+        self.polarity = last_or(bases >> POLARITY_BIT, self.polarity)
+        xs, highs, lows = (
+            np.compress(code == ADDR_X, val) & COORD_MASK,
+            np.compress(code == TIME_HIGH, val),
+            np.compress(code == TIME_LOW, val),
+        )
+        n_x, n_high, n_low = counts_at(code, (ADDR_X, TIME_HIGH, TIME_LOW), token)
+        x = lookup(n_x, xs, self.x)
+        t_us = lookup(n_high, highs, self._high) << 12
+        t_us |= lookup(n_low, lows, self._low)
+        self.x, self._high, self._low = last_or(xs, self.x), last_or(highs, self._high), last_or(lows, self._low)
+        return x, y, t_us, p
 
 
 def encode_libcaer_cmp(

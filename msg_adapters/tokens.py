@@ -9,6 +9,8 @@ value carried over from the previous packet.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from e2depth_ros.errors import DecodeError
@@ -17,6 +19,21 @@ __all__ = ["emit_order", "last_value", "split_tokens", "vector_events"]
 
 CODE_SHIFT = 12
 PAYLOAD_MASK = 0x0FFF
+
+
+#: words decoded per step: keeps every per-word temporary cache-resident on large packets
+CHUNK_WORDS = 1 << 16
+
+
+def in_chunks(
+    code: np.ndarray, val: np.ndarray, decode_words: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, ...]]
+) -> tuple[np.ndarray, ...]:
+    """Run a stateful ``decode_words(code, val)`` over consecutive chunks and concatenate its outputs."""
+    n = int(code.shape[0])
+    if n <= CHUNK_WORDS:
+        return decode_words(code, val)
+    parts = [decode_words(code[i : i + CHUNK_WORDS], val[i : i + CHUNK_WORDS]) for i in range(0, n, CHUNK_WORDS)]
+    return tuple(np.concatenate(column) for column in zip(*parts, strict=True))
 
 
 def split_tokens(payload: np.ndarray, big_endian: bool, what: str) -> tuple[np.ndarray, np.ndarray]:
@@ -28,16 +45,43 @@ def split_tokens(payload: np.ndarray, big_endian: bool, what: str) -> tuple[np.n
     return (words >> CODE_SHIFT).astype(np.uint8), words & PAYLOAD_MASK
 
 
+def running_count(mask: np.ndarray) -> np.ndarray:
+    """Inclusive running count of a bool mask (int32; a chunk holds far fewer than 2^31 words)."""
+    return np.cumsum(mask, dtype=np.int32)
+
+
+_COUNT_BITS = 21  # 3 counts per int64; CHUNK_WORDS < 2^21
+
+
+def counts_at(code: np.ndarray, kinds: tuple[int, ...], at: np.ndarray) -> list[np.ndarray]:
+    """Inclusive running count of each code in ``kinds`` (at most 3) at positions ``at``.
+
+    The scan is the decoders' bottleneck, so the counts of all kinds are packed
+    into one int64 per word (21 bits each) and accumulated in a single cumsum.
+    ``code`` must be at most :data:`CHUNK_WORDS` long.
+    """
+    lut = np.zeros(256, np.int64)
+    for i, kind in enumerate(kinds):
+        lut[kind] += 1 << (_COUNT_BITS * i)
+    packed = np.cumsum(np.take(lut, code))[at]
+    field = (1 << _COUNT_BITS) - 1
+    return [(packed >> (_COUNT_BITS * i)) & field for i in range(len(kinds))]
+
+
+def lookup(count: np.ndarray, values: np.ndarray, initial: int) -> np.ndarray:
+    """The ``count``-th of ``values`` (1-based), or ``initial`` where ``count`` is 0."""
+    table = np.empty(values.shape[0] + 1, np.int64)
+    table[0] = initial
+    table[1:] = values
+    return table[count]
+
+
 def last_value(mask: np.ndarray, values: np.ndarray, initial: int, at: np.ndarray) -> np.ndarray:
     """Value of the last ``mask`` token at or before each position ``at`` (``initial`` if none).
 
     ``values`` holds one value per set entry of ``mask``, in token order.
     """
-    count = np.cumsum(mask, dtype=np.intp)
-    table = np.empty(values.shape[0] + 1, np.int64)
-    table[0] = initial
-    table[1:] = values
-    return table[count[at]]
+    return lookup(running_count(mask)[at], values, initial)
 
 
 def vector_events(masks: np.ndarray, nbits: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -18,8 +18,8 @@ depth_node:
     height: 260
     max_depth: 80.0                 # MVSEC / DENSE clip distance
     alpha: 3.70378
-    max_backlog_windows: 4
+    max_backlog_windows: 2           # latency bound ~ (2 + 1) x inference time when behind
     backlog_policy: drop_oldest
-    reset_on_time_jump_s: 1.0
+    reset_on_time_jump_s: 5.0
     publish_color: true
     stats_period_s: 5.0

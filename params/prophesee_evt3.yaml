@@ -17,8 +17,8 @@ depth_node:
     height: 0
     max_depth: 80.0
     alpha: 3.70378
-    max_backlog_windows: 2          # large sensors: keep latency low rather than queue
+    max_backlog_windows: 1          # large sensors: keep latency low rather than queue
     backlog_policy: drop_oldest
-    reset_on_time_jump_s: 1.0
+    reset_on_time_jump_s: 5.0
     publish_color: true
     stats_period_s: 5.0

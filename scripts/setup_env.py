@@ -44,10 +44,11 @@ INTERFACE_PACKAGES = ("dvs_msgs", "event_camera_msgs")
 PATH_EXECUTABLE = "e2depth"
 STAMP_NAME = ".e2depth_setup.json"
 PTH_NAME = "e2depth_ros_ament_prefix.pth"
-#: one line, run by ``site`` at every start of the venv's Python: prepend sys.prefix to AMENT_PREFIX_PATH
+#: one line, run by ``site`` at every start of the venv's Python: append sys.prefix to AMENT_PREFIX_PATH,
+#: so that the venv is the underlay (like /opt/ros/<distro>) of any workspace sourced on top of it
 PTH_LINE = (
     "import os, sys; _e2d = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]; "
-    "sys.prefix in _e2d or os.environ.__setitem__('AMENT_PREFIX_PATH', os.pathsep.join([sys.prefix, *_e2d]))\n"
+    "sys.prefix in _e2d or os.environ.__setitem__('AMENT_PREFIX_PATH', os.pathsep.join([*_e2d, sys.prefix]))\n"
 )
 #: share/e2depth_ros entries linked to the source tree (editable: edits show up without re-running setup)
 SHARE_LINKS = ("package.xml", "params", "models", "launch")
@@ -304,9 +305,12 @@ def step_verify(ctx: Context) -> None:
     keep = {"PATH", "HOME", "LANG", "TMPDIR", "PYTHONPATH", "AMENT_PREFIX_PATH", "LD_LIBRARY_PATH"}
     env = {k: v for k, v in child_env(ctx).items() if k in keep and v}
     out = run(ctx, "verify", [ctx.python, "-c", VERIFY_CODE], what="importing rclpy and the interfaces", env=env)
-    prefix = out.strip().splitlines()[-1]
-    if Path(prefix).resolve() != ctx.venv.resolve():
+    prefix = Path(out.strip().splitlines()[-1])
+    if prefix.resolve() == ctx.venv.resolve():
+        return
+    if "AMENT_PREFIX_PATH" not in env:
         raise SetupError(f"ament index resolves e2depth_ros to {prefix}, not to {ctx.venv}")
+    print(f"    note: e2depth_ros resolves to {prefix}, which your AMENT_PREFIX_PATH puts before {ctx.venv}")
 
 
 def _tree(*patterns: str) -> list[Path]:

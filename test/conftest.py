@@ -81,6 +81,7 @@ class RosProcess:
                                      stderr=subprocess.STDOUT, text=True, bufsize=1, start_new_session=True)
         self._lines: queue.Queue[str | None] = queue.Queue()
         self._seen: list[str] = []
+        self._ended = False
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
 
@@ -91,8 +92,13 @@ class RosProcess:
         self._lines.put(None)
 
     def _drain(self, timeout: float) -> str | None:
+        """The next line, ``None`` once the output has ended; ``queue.Empty`` if none came in time."""
+        if self._ended:
+            return None
         line = self._lines.get(timeout=timeout)
-        if line is not None:
+        if line is None:
+            self._ended = True
+        else:
             self._seen.append(line)
         return line
 

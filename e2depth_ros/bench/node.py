@@ -122,8 +122,8 @@ class _Listener:
         with self.lock:
             self.stats = json.loads(msg.data)
 
-    def connected(self) -> bool:
-        return self.pub.get_subscription_count() > 0 and self.node.count_publishers(self.pub.topic_name) >= 0
+    def connected(self, depth_topic: str) -> bool:
+        return self.pub.get_subscription_count() > 0 and self.node.count_publishers(depth_topic) > 0
 
     def close(self) -> None:
         import rclpy
@@ -168,7 +168,8 @@ def _measure(listener: _Listener, rate: float, t0_ns: int, duration_s: float, de
     sent = _stream(listener, messages)
     time.sleep(1.0)  # let the backlog drain and the stats refresh
     with listener.lock:
-        arrivals = list(listener.arrivals)
+        # a window ending at or before this segment's first event belongs to the previous segment
+        arrivals = [a for a in listener.arrivals if a[0] > t0_ns]
         after = dict(listener.stats)
     wall_s = (sent[-1][1] - sent[0][1]) / 1e9
     lat = _latencies_ms(arrivals, sent)
@@ -209,7 +210,7 @@ def run(quick: bool) -> list[Result]:
         listener = _Listener(ns, domain_id)
         try:
             deadline = time.monotonic() + 60
-            while not listener.connected():
+            while not listener.connected(f"{ns}/depth_node/depth"):
                 if proc.poll() is not None or time.monotonic() > deadline:
                     log.warning("node bench: the node did not start: %s", (proc.stderr.read() or "")[-2000:])
                     return []

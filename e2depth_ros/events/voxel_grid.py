@@ -90,7 +90,7 @@ def events_to_voxel_grid(
     dropped = 0
     if inside is not None:
         dropped = n - int(np.count_nonzero(inside))
-        pix, t, pol = pix[inside], t[inside], pol[inside]
+        pix, t, pol = (np.compress(inside, a) for a in (pix, t, pol))
     ts = (t - t0).astype(np.float64)
     ts *= num_bins - 1
     ts /= float(span)

@@ -31,11 +31,15 @@ DEFAULT_WINDOW_NS = 50_000_000
 DEFAULT_MAX_GAP_NS = 5_000_000_000
 
 
-def _break_points(batch: EventBatch, last_t: int | None, max_gap_ns: int | None) -> np.ndarray:
-    """Indices ``i`` where event i starts a new stream segment (time backwards or gap > max_gap_ns)."""
-    t = batch.t
-    if t.shape[0] == 0:
-        return np.empty(0, np.intp)
+def _segments(
+    t: np.ndarray, last_t: int | None, max_gap_ns: int | None, break_at_start: bool
+) -> list[tuple[int, int, bool]]:
+    """Split sorted runs: ``(lo, hi, starts_with_break)`` per run of a batch's times ``t`` (N,) ns.
+
+    A run starts with a break where time goes backwards (also relative to
+    ``last_t``, the previous batch's last event) or steps by more than
+    ``max_gap_ns``; ``break_at_start`` forces one at index 0 (sensor change).
+    """
     prev = np.empty_like(t)
     prev[1:] = t[:-1]
     prev[0] = t[0] if last_t is None else last_t
@@ -43,7 +47,12 @@ def _break_points(batch: EventBatch, last_t: int | None, max_gap_ns: int | None)
     bad = step < 0
     if max_gap_ns is not None:
         bad |= step > max_gap_ns
-    return np.flatnonzero(bad)
+    breaks = np.flatnonzero(bad).tolist()
+    if break_at_start and (not breaks or breaks[0] != 0):
+        breaks.insert(0, 0)
+    starts = breaks if breaks and breaks[0] == 0 else [0, *breaks]
+    ends = [*starts[1:], int(t.shape[0])]
+    return [(lo, hi, lo in breaks) for lo, hi in zip(starts, ends, strict=True)]
 
 
 class _Stream:
@@ -116,14 +125,9 @@ class FixedDurationWindower(_Stream):
         out: list[Window] = []
         if len(batch) == 0:
             return out
-        breaks = _break_points(batch, self._last_t, self.max_gap_ns).tolist()
-        if self._geometry_changed(batch) and (not breaks or breaks[0] != 0):
-            breaks.insert(0, 0)
-        bounds = [0, *breaks, len(batch)]
-        for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
-            if lo == hi:
-                continue
-            if lo in breaks and self._start is not None:
+        changed = self._geometry_changed(batch)
+        for lo, hi, is_break in _segments(batch.t, self._last_t, self.max_gap_ns, changed):
+            if is_break and self._start is not None:
                 out += self._restart(int(batch.t[lo]))
             self._extend(batch.slice(lo, hi), out)
         self._last_t = int(batch.t[-1])
@@ -217,14 +221,9 @@ class FrameSyncWindower(_Stream):
         out: list[Window] = []
         if len(batch) == 0:
             return out
-        breaks = _break_points(batch, self._last_t, None).tolist()
-        if self._geometry_changed(batch) and (not breaks or breaks[0] != 0):
-            breaks.insert(0, 0)
-        bounds = [0, *breaks, len(batch)]
-        for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
-            if lo == hi:
-                continue
-            if lo in breaks and (self._parts or self._frames or self._last_t is not None):
+        changed = self._geometry_changed(batch)
+        for lo, hi, is_break in _segments(batch.t, self._last_t, None, changed):
+            if is_break:
                 self._restart()
             self._parts.append(batch.slice(lo, hi))
             self._last_t = int(batch.t[hi - 1])
@@ -241,7 +240,7 @@ class FrameSyncWindower(_Stream):
     def _restart(self) -> None:
         self.events_discarded += sum(len(p) for p in self._parts)
         self.discontinuities += 1
-        self._prev = self.start_ns
+        self._prev = None  # the next frame reopens the stream (start_ns only applies to the first)
         self._frames = []
         self._parts = []
         self._last_t = None

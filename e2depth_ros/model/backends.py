@@ -11,15 +11,18 @@ from __future__ import annotations
 
 import copy
 import logging
+import os
 from collections.abc import Callable
+from pathlib import Path
 
 import torch
 from torch import Tensor
 
 from e2depth_ros.errors import ConfigError
+from e2depth_ros.model.fast import FastE2DepthNet
 from e2depth_ros.model.network import E2DepthNet
 
-__all__ = ["BACKENDS", "Backend", "EagerBackend", "make_backend"]
+__all__ = ["BACKENDS", "Backend", "CompiledBackend", "EagerBackend", "cache_dir", "make_backend"]
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +57,68 @@ class EagerBackend(Backend):
         return out.float().cpu(), new_states
 
 
+class CompiledBackend(Backend):
+    """``torch.compile`` (inductor) of :class:`FastE2DepthNet` with bf16 weights, channels-last.
+
+    Inductor fuses every elementwise op (gate nonlinearities, cell update, ReLU,
+    skip sums, pixel shuffle) into a few C++ loops around the oneDNN (AMX-BF16)
+    convolutions.  Compiled code is cached on disk by inductor's FX-graph cache
+    under :func:`cache_dir` (keyed by graph and shapes, not by weight values,
+    so a new checkpoint reuses it); :meth:`prepare` compiles, ``warmup`` calls
+    it.  Zero states are passed explicitly so the first window uses the same
+    graph as the others.  If compilation fails (e.g. no C++ compiler) it logs a
+    warning and runs the bf16 eager path instead.
+    """
+
+    def __init__(self, model: E2DepthNet, *, device: torch.device, dtype: torch.dtype = torch.bfloat16) -> None:
+        self.name = "bf16-compile" if dtype == torch.bfloat16 else "fp16-compile"
+        self.device = device
+        self.dtype = dtype
+        net = FastE2DepthNet(model).eval().to(device=device, dtype=dtype)
+        self.model = net.to(memory_format=torch.channels_last)
+        os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", str(cache_dir() / "inductor"))
+        self._compiled = torch.compile(self.model, dynamic=False)
+        self._zeros: dict[tuple[int, ...], list] = {}
+        self._fallback: EagerBackend | None = None
+        self._source = model
+
+    def prepare(self, shape: tuple[int, int, int, int]) -> None:
+        if self._fallback is not None:
+            return
+        x = torch.zeros(shape, device=self.device, dtype=self.dtype).contiguous(memory_format=torch.channels_last)
+        with torch.inference_mode():
+            _, template = self.model(x, None)
+            zeros = [_zeros_like_state(s) for s in template]
+            try:
+                self._compiled(x, zeros)
+            except Exception as err:  # inductor raises many types (missing compiler, codegen bugs)
+                log.warning("torch.compile failed (%s: %s); using the bf16 eager path", type(err).__name__, err)
+                self._fallback = EagerBackend(self._source, device=self.device, dtype=self.dtype, channels_last=True)
+                return
+        self._zeros[tuple(shape)] = zeros
+
+    def __call__(self, x: Tensor, states: list | None) -> tuple[Tensor, list]:
+        if self._fallback is not None:
+            return self._fallback(x, states)
+        x = x.to(device=self.device, dtype=self.dtype).contiguous(memory_format=torch.channels_last)
+        if states is None:
+            states = self._zeros[tuple(x.shape)]
+        with torch.inference_mode():
+            out, new_states = self._compiled(x, states)
+        return out.float().cpu(), new_states
+
+
+def cache_dir() -> Path:
+    """On-disk cache for compiled code: ``$E2DEPTH_CACHE_DIR`` or ``~/.cache/e2depth_ros``."""
+    return Path(os.environ.get("E2DEPTH_CACHE_DIR", Path.home() / ".cache" / "e2depth_ros"))
+
+
+def _zeros_like_state(state: object) -> object:
+    if isinstance(state, tuple):
+        return tuple(torch.zeros_like(t) for t in state)
+    return torch.zeros_like(state)
+
+
 def _eager(dtype: torch.dtype, channels_last: bool) -> Callable[[E2DepthNet, torch.device], Backend]:
     def build(model: E2DepthNet, device: torch.device) -> Backend:
         return EagerBackend(model, device=device, dtype=dtype, channels_last=channels_last)
@@ -66,6 +131,7 @@ BACKENDS: dict[str, Callable[[E2DepthNet, torch.device], Backend]] = {
     "fp32": _eager(torch.float32, channels_last=False),
     "bf16": _eager(torch.bfloat16, channels_last=True),
     "fp16": _eager(torch.float16, channels_last=True),
+    "bf16-compile": lambda model, device: CompiledBackend(model, device=device, dtype=torch.bfloat16),
 }
 
 

@@ -277,7 +277,7 @@ class DepthNode(Node):
         self._stats_pub.publish(String(data=stats_json(stats)))
         frame = self._cfg.frame_id or self._topic
         array = DiagnosticArray(
-            header=header(time.time_ns(), frame),
+            header=header(self.get_clock().now().nanoseconds, frame),
             status=[diagnostic_status(stats, self._prev_stats, name=f"{self.get_name()}: depth", hardware_id=frame)],
         )
         self._diag_pub.publish(array)
@@ -297,7 +297,14 @@ class DepthNode(Node):
         depth = mask_invalid(frame.depth_m, *self._depth_range, no_events)
         self._depth_pub.publish(depth_image(depth, hdr))
         if self._info_pub is not None and self._camera_info is not None:
-            self._info_pub.publish(camera_info_for(self._camera_info, hdr))
+            info = self._camera_info
+            if (info.height, info.width) != depth.shape:
+                self.get_logger().warning(
+                    f"camera_info is {info.width}x{info.height} but the depth image is "
+                    f"{depth.shape[1]}x{depth.shape[0]}: check the calibration",
+                    throttle_duration_sec=10.0,
+                )
+            self._info_pub.publish(camera_info_for(info, hdr))
         if self._publish_color and self._color_pub.get_subscription_count() > 0:
             rgb = colorize_log_depth(frame.log_depth, valid=np.isfinite(depth))
             self._color_pub.publish(rgb_image(rgb, hdr))

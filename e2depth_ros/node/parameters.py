@@ -84,11 +84,11 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("min_range_m", 0.0, "depth below this is published as NaN; 0 = D_min of the encoding", low=0.0, high=1e5),
     ParamSpec("max_range_m", 0.0, "depth above this is published as NaN; 0 = max_depth", low=0.0, high=1e5),
     ParamSpec("mask_no_events", False, "publish NaN at pixels that saw no event in the window"),
-    ParamSpec("max_backlog_windows", 4, "windows waiting for inference before the policy drops", low=1, high=10000),
+    ParamSpec("max_backlog_windows", 2, "windows waiting for inference before the policy drops", low=1, high=10000),
     ParamSpec("backlog_policy", "drop_oldest", "which window a full backlog discards", choices=BACKLOG_POLICIES),
     ParamSpec(
         "reset_on_time_jump_s",
-        1.0,
+        5.0,
         "an event-time gap larger than this (s), or any backwards jump, resets the recurrent state",
         low=1e-3,
         high=1e6,

@@ -58,12 +58,13 @@ def _max_rss_mb() -> float:
     return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)
 
 
-def _rss_mb() -> float:
+def _rss_mb() -> float | None:
+    """Current resident memory (Linux /proc); None where unavailable."""
     try:
         with open("/proc/self/statm") as fh:
             pages = int(fh.read().split()[1])
     except (OSError, ValueError, IndexError):
-        return float("nan")
+        return None
     return round(pages * resource.getpagesize() / 2**20, 1)
 
 

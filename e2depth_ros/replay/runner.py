@@ -3,8 +3,8 @@
 Two synchronisation modes:
 
 * ``frames``: one window per ground-truth frame, ``(previous depth stamp, this stamp]``
-  (``FrameSyncWindower``; the depth stamps are read in a first pass over the depth
-  topic), decoded with the same ``StreamDecoder`` class and inferred with
+  (:class:`~e2depth_ros.evaluation.frame_windows.FrameWindows`, as in training; the depth
+  stamps are read in a first pass over the depth topic), decoded with the same ``StreamDecoder`` class and inferred with
   ``DepthPipeline.infer``, so voxelisation, state handling and depth conversion are the
   node's.  This is the paper's evaluation protocol (a prediction exactly at each GT).
 * ``fixed``: exactly what the node does, ``DepthPipeline.ingest`` (50 ms event-time
@@ -25,6 +25,7 @@ import numpy as np
 
 from e2depth_ros.errors import ConfigError, DecodeError
 from e2depth_ros.evaluation.bag import DEFAULT_DEPTH_TOPIC, DEFAULT_EVENTS_TOPIC, DepthImage, GroundTruthBag
+from e2depth_ros.evaluation.frame_windows import FrameWindows
 from e2depth_ros.evaluation.metrics import CUTOFFS_M, MetricAccumulator
 from e2depth_ros.replay.matching import Match, TimestampMatcher
 
@@ -128,7 +129,6 @@ def replay_bag(path: str | Path, estimator: object, config: ReplayConfig | None 
     Raises :class:`~e2depth_ros.errors.BagError` for unreadable bags or missing topics.
     """
     import msg_adapters
-    from e2depth_ros.events.windowing import FrameSyncWindower
     from e2depth_ros.pipeline import DepthPipeline
 
     cfg = config or ReplayConfig()
@@ -146,9 +146,7 @@ def replay_bag(path: str | Path, estimator: object, config: ReplayConfig | None 
         decoder = windower = None
         if cfg.sync == "frames":
             decoder = msg_adapters.StreamDecoder(bag.events_type)
-            windower = FrameSyncWindower()
-            for stamp in bag.depth_stamps():
-                windower.push_frame(int(stamp))
+            windower = FrameWindows(bag.depth_stamps())
 
         def windows_of(raw: bytes) -> list:
             result.messages += 1
@@ -166,7 +164,8 @@ def replay_bag(path: str | Path, estimator: object, config: ReplayConfig | None 
                 frame = pipeline.infer(window)
                 result.predictions += 1
                 result.events += len(window.events)
-                scorer.add(matcher.add_prediction(frame.stamp_ns, frame.depth_m))
+                stamp = FrameWindows.frame_stamp(window) if windower is not None else frame.stamp_ns
+                scorer.add(matcher.add_prediction(stamp, frame.depth_m))
 
         for item in bag.stream():
             if cfg.max_frames and scorer.count >= cfg.max_frames:

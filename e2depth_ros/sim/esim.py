@@ -6,6 +6,7 @@ one event at the interpolated crossing time (several per pixel per step when the
 change is large).  Per-pixel thresholds carry Gaussian mismatch.  A refractory
 period drops events closer than ``refractory_ns`` to the pixel's previous event
 (the reference still advances: the pixel is held in reset, the change is lost).
+Timestamps are on a 1 us grid by default, like a DAVIS.
 Leak drifts the reference down so static pixels fire rare ON events; shot noise
 adds independent events of random polarity (rates in Hz per pixel).
 """
@@ -37,6 +38,7 @@ class EventModelConfig:
     shot_noise_hz: float = 0.0
     leak_hz: float = 0.0
     log_eps: float = 1e-3
+    resolution_ns: int = 1000
 
     def __post_init__(self) -> None:
         for name in ("c_pos", "c_neg"):
@@ -47,6 +49,9 @@ class EventModelConfig:
             if getattr(self, name) < 0:
                 msg = f"{name} must be >= 0, got {getattr(self, name)}"
                 raise ConfigError(msg)
+        if self.resolution_ns < 1:
+            msg = f"resolution_ns must be >= 1, got {self.resolution_ns}"
+            raise ConfigError(msg)
         if self.log_eps <= 0:
             msg = f"log_eps must be > 0, got {self.log_eps}"
             raise ConfigError(msg)
@@ -79,11 +84,15 @@ class EventSimulator:
         self.last_ns = np.full(self.ref.size, np.iinfo(np.int64).min // 2, np.int64)
 
     def step(self, log_frame: np.ndarray, t_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Events in (t_prev, t_ns] as (x u16, y u16, t int64 ns, p int8 +/-1), time-sorted."""
+        """Events in (t_prev, t_ns] as (x u16, y u16, t int64 ns, p int8 +/-1), time-sorted.
+
+        Event times are quantised to ``resolution_ns`` (1 us by default, as a DAVIS), so every
+        wire format, including libcaer_cmp, carries them losslessly.
+        """
         t_ns = int(t_ns)
         dt = t_ns - self.t_prev
-        if dt <= 0:
-            msg = f"frames must advance in time: {t_ns} ns after {self.t_prev} ns"
+        if dt <= 0 or dt % self.config.resolution_ns:
+            msg = f"frames must advance by multiples of {self.config.resolution_ns} ns: {t_ns} ns after {self.t_prev} ns"
             raise ValueError(msg)
         cur = log_frame.astype(np.float64).ravel()
         if self.config.leak_hz > 0:
@@ -120,8 +129,9 @@ class EventSimulator:
         slope = (cur[pix] - self.prev[pix])[owner]
         with np.errstate(divide="ignore", invalid="ignore"):
             frac = np.where(np.abs(slope) > 1e-12, (level - l0) / slope, 1.0)
-        offs = np.clip(np.rint(np.clip(frac, 0.0, 1.0) * dt), 1, dt).astype(np.int64)
-        t = self.t_prev + offs
+        res = self.config.resolution_ns
+        ticks = np.clip(np.rint(np.clip(frac, 0.0, 1.0) * (dt // res)), 1, dt // res).astype(np.int64)
+        t = self.t_prev + ticks * res
         ev_pix = pix[owner]
         keep = self._refractory(ev_pix, t, k) if self.config.refractory_ns > 0 else slice(None)
         return ev_pix[keep], t[keep], np.where(pos[owner], 1, -1).astype(np.int8)[keep]
@@ -144,6 +154,7 @@ class EventSimulator:
             return _EMPTY[2], _EMPTY[2], _EMPTY[3]
         n = int(self.rng.poisson(rate * dt * 1e-9 * self.ref.size))
         idx = self.rng.integers(0, self.ref.size, n)
-        t = self.t_prev + self.rng.integers(1, dt + 1, n)
+        res = self.config.resolution_ns
+        t = self.t_prev + self.rng.integers(1, dt // res + 1, n) * res
         p = (self.rng.integers(0, 2, n) * 2 - 1).astype(np.int8)
         return idx.astype(np.int64), t.astype(np.int64), p

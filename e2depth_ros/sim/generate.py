@@ -55,9 +55,10 @@ class SequenceSpec:
     contrast: tuple[float, float] | None = None
     sigma: float = 0.03
     noise: bool = True
-    max_px_per_step: float = 1.0
+    max_px_per_step: float = 2.0
+    motion_percentile: float = 95.0
     min_substeps: int = 20
-    max_substeps: int = 120
+    max_substeps: int = 60
     supersample: int = 1
 
     def __post_init__(self) -> None:
@@ -71,6 +72,8 @@ class SequenceSpec:
             raise ConfigError(f"need 1 <= min_substeps <= max_substeps, got {self.min_substeps}, {self.max_substeps}")
         if self.max_px_per_step <= 0:
             raise ConfigError(f"max_px_per_step must be > 0, got {self.max_px_per_step}")
+        if not 50.0 <= self.motion_percentile <= 100.0:
+            raise ConfigError(f"motion_percentile must be within [50, 100], got {self.motion_percentile}")
         if self.supersample not in (1, 2, 3, 4):
             raise ConfigError(f"supersample must be 1..4, got {self.supersample}")
 
@@ -117,8 +120,11 @@ def _project(cam: Camera, pts: np.ndarray, pos: np.ndarray, rot: np.ndarray, at_
     return np.stack([cam.fx * c[:, 0] / zs + cam.cx, cam.fy * c[:, 1] / zs + cam.cy], 1), ok
 
 
-def max_image_motion(scene: Scene, cam: Camera, traj: Trajectory, t0: float, t1: float, probe: Renderer) -> float:
-    """Largest pixel displacement between t0 and t1 of points seen at t0 (ego and object motion)."""
+def image_motion(
+    scene: Scene, cam: Camera, traj: Trajectory, t0: float, t1: float, probe: Renderer, percentile: float = 100.0
+) -> float:
+    """Pixel displacement between t0 and t1 of points seen at t0 (ego and object motion): the given
+    percentile over a coarse grid of rays cast by ``probe`` (100 = the largest)."""
     pos0, rot0 = traj.pose(t0)
     pos1, rot1 = traj.pose(t1)
     hits = probe.cast(pos0, rot0, t0)
@@ -136,19 +142,20 @@ def max_image_motion(scene: Scene, cam: Camera, traj: Trajectory, t0: float, t1:
     inside = ok0 & ok1 & (a[:, 0] >= 0) & (a[:, 0] < cam.width) & (a[:, 1] >= 0) & (a[:, 1] < cam.height)
     if not inside.any():
         return 0.0
-    return float(np.linalg.norm(b[inside] - a[inside], axis=1).max())
+    return float(np.percentile(np.linalg.norm(b[inside] - a[inside], axis=1), percentile))
 
 
-def _plan(spec: SequenceSpec, scene: Scene, cam: Camera, traj: Trajectory, stamps_s: np.ndarray) -> list[np.ndarray]:
-    """Render times (ns offsets from t=0) per depth interval: adaptive, image motion <= max_px_per_step."""
+def _plan(spec: SequenceSpec, scene: Scene, cam: Camera, traj: Trajectory, stamps_us: np.ndarray) -> list[np.ndarray]:
+    """Render times (ns offsets from t=0, on the 1 us event-time grid) per depth interval, adaptive so that the image motion of
+    ``motion_percentile`` % of the pixels stays within ``max_px_per_step`` per render step."""
     probe = Renderer(scene, cam.scaled(max(8.0 / cam.width, min(1.0, 48.0 / cam.width))))
-    stamps_ns = np.rint(stamps_s * 1e9).astype(np.int64)
+    stamps_s = stamps_us * 1e-6
     plan = []
-    for k in range(1, len(stamps_s)):
-        motion = max_image_motion(scene, cam, traj, stamps_s[k - 1], stamps_s[k], probe)
-        n = int(np.clip(math.ceil(1.25 * motion / spec.max_px_per_step), spec.min_substeps, spec.max_substeps))
-        span = stamps_ns[k] - stamps_ns[k - 1]
-        plan.append(stamps_ns[k - 1] + (np.arange(1, n + 1) * span) // n)
+    for k in range(1, len(stamps_us)):
+        motion = image_motion(scene, cam, traj, stamps_s[k - 1], stamps_s[k], probe, spec.motion_percentile)
+        n = int(np.clip(math.ceil(motion / spec.max_px_per_step), spec.min_substeps, spec.max_substeps))
+        span = stamps_us[k] - stamps_us[k - 1]
+        plan.append((stamps_us[k - 1] + (np.arange(1, n + 1) * span) // n) * 1000)
     return plan
 
 
@@ -192,10 +199,10 @@ def simulate_sequence(
     )
     cam, ev_cfg = _draw_parameters(spec, param_rng, scene)
     n_frames = int(math.floor(spec.seconds * spec.depth_rate_hz + 1e-9)) + 1
-    stamps_s = np.arange(n_frames) / spec.depth_rate_hz
-    plan = _plan(spec, scene, cam, traj, stamps_s)
+    stamps_us = np.rint(np.arange(n_frames) * 1e6 / spec.depth_rate_hz).astype(np.int64)
+    plan = _plan(spec, scene, cam, traj, stamps_us)
     render_ns = np.concatenate([[0], *plan]) if plan else np.zeros(1, np.int64)
-    depth_at = set(np.rint(stamps_s * 1e9).astype(np.int64).tolist())
+    depth_at = set((stamps_us * 1000).tolist())
     tasks = [(int(t) * 1e-9, int(t) in depth_at) for t in render_ns]
     base_ns = EPOCH_NS + spec.index * SEQUENCE_SPACING_NS
     log.info("sequence %d: %d renders for %d depth frames (%s)", spec.index, len(tasks), n_frames, scene.lighting)
@@ -246,7 +253,7 @@ def simulate_sequence(
         "camera_height_m": scene.ground_y,
         "num_events": len(events),
     }
-    return SimulatedSequence(events, np.stack(depths), base_ns + np.rint(stamps_s * 1e9).astype(np.int64), meta)
+    return SimulatedSequence(events, np.stack(depths), base_ns + stamps_us * 1000, meta)
 
 
 def _with_length(cfg: SceneConfig, length: float) -> SceneConfig:

@@ -23,6 +23,7 @@ from torch.nn import functional as F  # noqa: N812 - the usual torch alias
 
 from e2depth_ros.depth_encoding import DepthEncoding
 from e2depth_ros.errors import BagError, ConfigError
+from e2depth_ros.evaluation.frame_windows import FrameWindows
 from e2depth_ros.types import EventBatch
 
 __all__ = [
@@ -60,25 +61,20 @@ class FrameSequence:
 
 
 def voxelize_frames(events: EventBatch, stamps_ns: np.ndarray, *, num_bins: int = 5) -> np.ndarray:
-    """(F, B, H, W) grids of the windows ``(stamps[i-1], stamps[i]]`` (first one: events up to ``stamps[0]``).
+    """(F, B, H, W) grids of the windows ``(stamps[i-1], stamps[i]]`` (the first one: one frame period).
 
-    Uses the pipeline's own ``FrameSyncWindower`` and ``VoxelGridBuilder`` so that training
-    sees exactly the grids the node and replay compute.  A frame without a window
-    (no events) gets an all-zero grid.
+    Uses the pipeline's own windowing (:class:`~e2depth_ros.evaluation.frame_windows.FrameWindows`,
+    shared with ``replay --sync frames``) and ``VoxelGridBuilder`` so that training sees
+    exactly the grids that replay computes.  A frame without events gets an all-zero grid.
     """
     from e2depth_ros.events.voxel_grid import VoxelGridBuilder
-    from e2depth_ros.events.windowing import FrameSyncWindower
 
-    stamps = np.asarray(stamps_ns, dtype=np.int64)
-    windower = FrameSyncWindower()
-    for stamp in stamps:
-        windower.push_frame(int(stamp))
-    windows = list(windower.push(events))
+    clock = FrameWindows(stamps_ns)
     builder = VoxelGridBuilder(num_bins, events.width, events.height, normalize=True)
-    grids = np.zeros((stamps.size, num_bins, events.height, events.width), np.float32)
-    index = {int(s): i for i, s in enumerate(stamps)}
-    for window in windows:
-        i = index.get(int(window.t_end_ns))
+    grids = np.zeros((clock.stamps.size, num_bins, events.height, events.width), np.float32)
+    index = {int(s): i for i, s in enumerate(clock.stamps)}
+    for window in clock.push(events) + clock.flush():
+        i = index.get(clock.frame_stamp(window))
         if i is not None and len(window.events):
             grids[i], _ = builder.build(window)
     return grids
@@ -114,7 +110,7 @@ def load_shard_sequences(root: str | Path, split: str, *, num_bins: int = 5) -> 
 
     out = []
     for seq in iter_sequences(Path(root), split):
-        name = str(seq.meta.get("path", seq.meta.get("name", f"{root}/{split}/{len(out)}")))
+        name = str(seq.path)
         out.append(sequence_from_events(name, seq.events, seq.depth_m, seq.stamps_ns, num_bins=num_bins, meta=seq.meta))
     log.info("loaded %d %s sequences from %s (%d frames)", len(out), split, root, sum(len(s) for s in out))
     return out

@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -55,7 +56,12 @@ class Harness(Node):
         if plan.get("subscribe_color"):
             self.create_subscription(Image, f"{node}/depth_color", self.on_color, reliable)
         self.create_subscription(String, f"{node}/stats", self.on_stats, reliable)
+        self.diagnostics: list[dict] = []
+        self.create_subscription(DiagnosticArray, "/diagnostics", self.on_diagnostics, reliable)
         self.reset_client = self.create_client(Trigger, f"{node}/reset")
+        self.info_pub = None
+        if plan.get("camera_info_topic"):
+            self.info_pub = self.create_publisher(CameraInfo, plan["camera_info_topic"], reliable)
 
     def on_depth(self, msg: Image) -> None:
         data = np.frombuffer(bytes(msg.data), "<f4").copy()
@@ -100,6 +106,14 @@ class Harness(Node):
     def on_stats(self, msg: String) -> None:
         with self.lock:
             self.stats.append((time.monotonic(), json.loads(msg.data)))
+
+    def on_diagnostics(self, msg: DiagnosticArray) -> None:
+        with self.lock:
+            self.diagnostics = [
+                {"name": s.name, "level": int.from_bytes(s.level), "message": s.message,
+                 "values": {kv.key: kv.value for kv in s.values}}
+                for s in msg.status
+            ]  # fmt: skip
 
     def received(self) -> int:
         with self.lock:
@@ -158,6 +172,10 @@ def main(argv: list[str]) -> int:
         for index, phase in enumerate(plan["phases"]):
             with h.lock:
                 h.phase = index
+            if h.info_pub is not None:  # a camera driver's CameraInfo, for the node's camera_info_topic
+                for _ in range(3):
+                    h.info_pub.publish(CameraInfo(width=plan["width"], height=plan["height"], k=[7.0] * 9))
+                    time.sleep(0.02)
             if phase.get("reset_before"):
                 if not h.reset_client.wait_for_service(timeout_sec=10.0):
                     out["error"] = "~/reset service not available"
@@ -188,6 +206,7 @@ def main(argv: list[str]) -> int:
                         "depth": h.depth.get(index, []),
                         "camera_info": h.info.get(index, []),
                         "color": h.color.get(index, []),
+                        "diagnostics": h.diagnostics,
                     }
                 )
             if not ok:
@@ -196,7 +215,8 @@ def main(argv: list[str]) -> int:
     finally:
         with open(argv[1], "wb") as fh:
             pickle.dump(out, fh)
-        executor.shutdown(timeout_sec=1.0)
+        executor.shutdown(timeout_sec=2.0)
+        spinner.join(timeout=5.0)
         h.destroy_node()
         rclpy.try_shutdown()
     return 0 if out["error"] is None else 1

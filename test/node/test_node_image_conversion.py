@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
@@ -64,24 +66,10 @@ def test_colormap_uses_a_fixed_range_and_blacks_out_invalid():
     assert (msg.encoding, msg.step, len(msg.data)) == ("rgb8", 9, 18)
 
 
-CALIB = """\
-image_width: 346
-image_height: 260
-camera_name: davis_left
-camera_matrix: {rows: 3, cols: 3, data: [226.4, 0, 173.6, 0, 226.0, 133.7, 0, 0, 1]}
-distortion_model: plumb_bob
-distortion_coefficients: {rows: 1, cols: 5, data: [-0.048, 0.01, 0, 0, 0]}
-rectification_matrix: {rows: 3, cols: 3, data: [1, 0, 0, 0, 1, 0, 0, 0, 1]}
-projection_matrix: {rows: 3, cols: 4, data: [226.4, 0, 173.6, 0, 0, 226.0, 133.7, 0, 0, 0, 1, 0]}
-"""
-
-
-def test_camera_info_from_calibration_file_carries_the_depth_header(tmp_path):
-    path = tmp_path / "davis.yaml"
-    path.write_text(CALIB)
-    info = load_camera_info(path)
+def test_camera_info_from_calibration_file_carries_the_depth_header(tmp_path, write_calibration):
+    info = load_camera_info(write_calibration(tmp_path / "davis.yaml", 346, 260))
     assert (info.width, info.height, info.distortion_model) == (346, 260, "plumb_bob")
-    assert info.k[0] == pytest.approx(226.4) and info.p[6] == pytest.approx(133.7) and len(info.d) == 5
+    assert info.k[0] == pytest.approx(224.9) and info.p[6] == pytest.approx(130.0) and len(info.d) == 5
     hdr = header(42_000_000_007, "davis_left")
     out = camera_info_for(info, hdr)
     assert out.header == hdr and list(out.k) == list(info.k)
@@ -92,12 +80,14 @@ def test_camera_info_from_calibration_file_carries_the_depth_header(tmp_path):
     ("text", "match"),
     [
         ("image_width: 3\n", r"davis.yaml.*missing or malformed entry 'image_height'"),
-        (CALIB.replace("data: [226.4, 0, 173.6, 0, 226.0, 133.7, 0, 0, 1]", "data: [1, 2]"), "camera_matrix has 2"),
+        (None, "camera_matrix has 2"),
         ("[1, 2]\n", "not a camera_calibration YAML mapping"),
     ],
 )
-def test_bad_calibration_files_raise_config_error(tmp_path, text, match):
-    path = tmp_path / "davis.yaml"
+def test_bad_calibration_files_raise_config_error(tmp_path, write_calibration, text, match):
+    path = write_calibration(tmp_path / "davis.yaml", 346, 260)
+    if text is None:
+        text = re.sub(r"(camera_matrix: \{rows: 3, cols: 3, data: )\[[^\]]*\]", r"\1[1, 2]", path.read_text())
     path.write_text(text)
     with pytest.raises(ConfigError, match=match):
         load_camera_info(path)

@@ -37,7 +37,7 @@ def test_defaults_are_declared_with_descriptions(make_node):
     cfg = read_config(node)
     assert (cfg.window_ms, cfg.num_bins, cfg.width, cfg.height) == (50.0, 5, 0, 0)
     assert (cfg.max_depth, cfg.alpha, cfg.events_topic) == (80.0, 3.70378, "/davis/left/events")
-    assert cfg.window_ns == 50_000_000 and cfg.max_gap_ns == 1_000_000_000
+    assert cfg.window_ns == 50_000_000 and cfg.max_gap_ns == 5_000_000_000
     for spec in PARAMETERS:
         desc = node.describe_parameter(spec.name)
         assert desc.description == spec.description

@@ -49,7 +49,7 @@ def test_ament_index_resolves_from_a_bare_environment(tmp_path: Path) -> None:
     proc = run_bare([VENV / "bin" / "python", "-c", RESOLVE], tmp_path)
     assert proc.returncode == 0, proc.stderr
     found = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert found["env"].split(os.pathsep)[0] == str(VENV)
+    assert found["env"] == str(VENV)
     for name in ("e2depth_ros", "dvs_msgs", "event_camera_msgs"):
         assert Path(found["prefix"][name]) == VENV
         share = Path(found["share"][name])
@@ -62,12 +62,12 @@ def test_ament_index_resolves_from_a_bare_environment(tmp_path: Path) -> None:
         p.name for p in (REPO / "params").glob("*.yaml"))
 
 
-def test_the_pth_keeps_an_existing_ament_prefix_path(tmp_path: Path) -> None:
+def test_the_venv_is_the_underlay_of_a_sourced_prefix_path(tmp_path: Path) -> None:
     env = bare_env(tmp_path) | {"AMENT_PREFIX_PATH": "/opt/ros/jazzy"}
     code = "import os; print(os.environ['AMENT_PREFIX_PATH'])"
     proc = subprocess.run([str(VENV / "bin" / "python"), "-c", code], env=env, capture_output=True, text=True,
                           timeout=60, check=False)
-    assert proc.stdout.split() == [os.pathsep.join([str(VENV), "/opt/ros/jazzy"])], proc.stderr
+    assert proc.stdout.split() == [os.pathsep.join(["/opt/ros/jazzy", str(VENV)])], proc.stderr
 
 
 def test_executables_sit_in_lib_and_only_the_dispatcher_on_path() -> None:

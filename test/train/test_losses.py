@@ -109,7 +109,7 @@ def test_total_loss_weights_and_nan_safe_gradients() -> None:
     target[0, 0, 0, :] = NAN
     pred = _t(rng.random((1, 1, 8, 8))).requires_grad_(True)
     total, parts = SIGradLoss()(pred, target)
-    assert float(total) == pytest.approx(parts["si"] + 0.25 * parts["grad"])
+    assert float(total.detach()) == pytest.approx(parts["si"] + 0.25 * parts["grad"])
     total.backward()
     assert torch.isfinite(pred.grad).all()
     assert float(pred.grad.abs().sum()) > 0

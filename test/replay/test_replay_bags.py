@@ -19,7 +19,7 @@ DVS_MSGS = {
 }
 
 
-def _typestore():  # noqa: ANN202
+def _typestore():
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     store = get_typestore(Stores.ROS2_HUMBLE)
@@ -30,7 +30,7 @@ def _typestore():  # noqa: ANN202
     return store
 
 
-def image_cdr(store, stamp_ns: int, depth: np.ndarray) -> bytes:  # noqa: ANN001
+def image_cdr(store, stamp_ns: int, depth: np.ndarray) -> bytes:
     """sensor_msgs/Image 32FC1 serialised by rosbags (an independent serializer)."""
     from rosbags.typesys.stores.ros2_humble import builtin_interfaces__msg__Time as Time
     from rosbags.typesys.stores.ros2_humble import sensor_msgs__msg__Image as Image
@@ -42,16 +42,24 @@ def image_cdr(store, stamp_ns: int, depth: np.ndarray) -> bytes:  # noqa: ANN001
     return bytes(store.serialize_cdr(msg, "sensor_msgs/msg/Image"))
 
 
-def write_bag(path: Path, event_batches: list[EventBatch], depth: list[tuple[int, np.ndarray]], **topics: str) -> Path:
+def write_bag(
+    path: Path,
+    event_batches: list[EventBatch],
+    depth: list[tuple[int, np.ndarray]],
+    extra_raw: tuple[tuple[int, bytes], ...] = (),
+    **topics: str,
+) -> Path:
     """An mcap bag in the converted-MVSEC layout; events as raw CDR from our encoder."""
-    import msg_adapters
     from rosbags.rosbag2 import StoragePlugin, Writer
+
+    import msg_adapters
 
     store = _typestore()
     ev_topic = topics.get("events_topic", "/davis/left/events")
     d_topic = topics.get("depth_topic", "/davis/left/depth_image_raw")
     items = [(int(b.t[0]), "e", msg_adapters.encode_event_array(b)) for b in event_batches]
     items += [(s + 1_000_000, "d", image_cdr(store, s, d)) for s, d in depth]  # GT recorded 1 ms late
+    items += [(s, "e", raw) for s, raw in extra_raw]
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         ev = writer.add_connection(ev_topic, "dvs_msgs/msg/EventArray", typestore=store)
         dc = writer.add_connection(d_topic, "sensor_msgs/msg/Image", typestore=store)
@@ -77,7 +85,7 @@ def tiny_bag(tmp_path: Path) -> tuple[Path, list, list]:
     return write_bag(tmp_path / "tiny", batches, depth), batches, depth
 
 
-def test_stream_yields_raw_events_and_depth_in_bag_order(tiny_bag) -> None:  # noqa: ANN001
+def test_stream_yields_raw_events_and_depth_in_bag_order(tiny_bag) -> None:
     import msg_adapters
 
     path, batches, depth = tiny_bag
@@ -95,20 +103,20 @@ def test_stream_yields_raw_events_and_depth_in_bag_order(tiny_bag) -> None:  # n
         np.testing.assert_array_equal(frame.depth_m, d)
 
 
-def test_bag_file_path_works_too(tiny_bag) -> None:  # noqa: ANN001
+def test_bag_file_path_works_too(tiny_bag) -> None:
     path = tiny_bag[0]
     mcap = next(path.glob("*.mcap"))
     with GroundTruthBag(mcap) as bag:
         assert bag.message_counts == {"/davis/left/events": 6, "/davis/left/depth_image_raw": 3}
 
 
-def test_missing_topic_names_the_topics(tiny_bag) -> None:  # noqa: ANN001
+def test_missing_topic_names_the_topics(tiny_bag) -> None:
     with pytest.raises(BagError, match=r"has no topic '/dvs/events'; topics: \['/davis/left/depth_image_raw'"):
         GroundTruthBag(tiny_bag[0], events_topic="/dvs/events")
 
 
-def test_wrong_type_on_depth_topic(tiny_bag) -> None:  # noqa: ANN001
-    with pytest.raises(BagError, match="depth topic '/davis/left/events' .* has type 'dvs_msgs/msg/EventArray'"):
+def test_wrong_type_on_depth_topic(tiny_bag) -> None:
+    with pytest.raises(BagError, match=r"depth topic '/davis/left/events' .* has type 'dvs_msgs/msg/EventArray'"):
         GroundTruthBag(tiny_bag[0], depth_topic="/davis/left/events")
 
 
@@ -117,19 +125,17 @@ def test_missing_and_garbage_bags(tmp_path: Path) -> None:
         GroundTruthBag(tmp_path / "nope.mcap")
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 4)
-    with pytest.raises(BagError, match="junk.mcap"):
-        with GroundTruthBag(junk) as bag:
-            list(bag.stream())
+    with pytest.raises(BagError, match=r"junk\.mcap"), GroundTruthBag(junk) as bag:
+        list(bag.stream())
 
 
-def test_truncated_bag_raises_bag_error(tiny_bag, tmp_path: Path) -> None:  # noqa: ANN001
+def test_truncated_bag_raises_bag_error(tiny_bag, tmp_path: Path) -> None:
     mcap = next(tiny_bag[0].glob("*.mcap"))
     cut = tmp_path / "cut.mcap"
     data = mcap.read_bytes()
     cut.write_bytes(data[: len(data) // 2])
-    with pytest.raises(BagError, match="cut.mcap"):
-        with GroundTruthBag(cut) as bag:
-            list(bag.stream())
+    with pytest.raises(BagError, match=r"cut\.mcap"), GroundTruthBag(cut) as bag:
+        list(bag.stream())
 
 
 def test_image_conversion_step_padding_endianness_and_16uc1() -> None:
@@ -143,3 +149,92 @@ def test_image_conversion_step_padding_endianness_and_16uc1() -> None:
         image_to_depth_m("rgb8", 2, 2, 6, False, np.zeros(12, np.uint8))
     with pytest.raises(BagError, match="step 8 does not fit 12 data bytes"):
         image_to_depth_m("32FC1", 2, 2, 8, False, np.zeros(12, np.uint8))
+
+
+# -- replay through the pipeline ---------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    import torch
+
+    from e2depth_ros.model import E2DepthNet, ModelConfig, save_checkpoint
+
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("ckpt") / "tiny.pt"
+    save_checkpoint(path, E2DepthNet(ModelConfig(base_num_channels=4)), meta={"note": "random test weights"})
+    return path
+
+
+def _estimator(path: Path):
+    from e2depth_ros.model import DepthEstimator
+
+    return DepthEstimator.from_checkpoint(path)
+
+
+def test_replay_frames_mode_scores_every_gt_frame_like_the_training_path(tiny_bag, tiny_checkpoint) -> None:
+    from e2depth_ros.replay.runner import ReplayConfig, replay_bag
+    from e2depth_ros.train.data import voxelize_frames
+
+    path, batches, depth = tiny_bag
+    result = replay_bag(path, _estimator(tiny_checkpoint), ReplayConfig(sync="frames", keep_predictions=True))
+    assert (result.gt_frames, result.predictions, result.frames_scored) == (3, 3, 3)
+    assert result.unmatched_gt == 0 and result.max_abs_offset_ms == 0.0
+    assert result.events == sum(len(b) for b in batches)  # first window starts one period before frame 0
+    # the same events voxelised offline (training path) and stepped directly give identical depth
+    stamps = np.array([s for s, _ in depth])
+    grids = voxelize_frames(EventBatch.concat(batches), stamps)
+    est = _estimator(tiny_checkpoint)
+    for match, grid in zip(result.predictions_kept, grids, strict=True):
+        np.testing.assert_array_equal(match.pred_m, est.step(grid)[1])
+    assert result.metrics["metric"]["all"]["frames"] == 3
+    assert result.metrics["official"]["all"]["valid_px"] > 0
+
+
+def test_replay_matches_by_stamp_when_a_gt_frame_is_missing(tmp_path: Path, tiny_checkpoint) -> None:
+    from e2depth_ros.replay.runner import ReplayConfig, replay_bag
+
+    rng = np.random.default_rng(5)
+    batches = random_batches(rng, T0, T0 + 200_000_000, 8, 100)
+    depth = [(T0 + k * 50_000_000, np.full((H, W), 10.0 * k, np.float32)) for k in (1, 2, 4)]  # frame 3 lost
+    path = write_bag(tmp_path / "gap", batches, depth)
+    result = replay_bag(path, _estimator(tiny_checkpoint), ReplayConfig(sync="fixed", keep_predictions=True))
+    for m in result.predictions_kept:
+        assert float(m.gt_m[0, 0]) == 10.0 * round((m.gt_stamp_ns - T0) / 50_000_000)
+        assert abs(m.offset_ns) <= 25_000_000
+    assert result.frames_scored + result.unmatched_gt == 3
+
+
+def test_replay_cli_writes_json_and_fails_cleanly(tiny_bag, tiny_checkpoint, tmp_path: Path, capsys) -> None:
+    import json
+
+    from e2depth_ros.replay.cli import main
+
+    out = tmp_path / "r.json"
+    assert main([str(tiny_bag[0]), "--checkpoint", str(tiny_checkpoint), "--output", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["frames_scored"] == 3 and set(doc["metrics"]) == {"official", "metric"}
+    assert "10m" in doc["metrics"]["official"]
+    assert "abs_rel" in capsys.readouterr().out
+    assert main([str(tiny_bag[0]), "--checkpoint", str(tiny_checkpoint), "--events-topic", "/x"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("e2depth replay: error:") and "/x" in err and len(err.splitlines()) == 1
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    assert main([str(tiny_bag[0]), "--checkpoint", str(bad)]) == 1
+    assert "bad.pt" in capsys.readouterr().err
+
+
+def test_malformed_event_message_is_counted_and_skipped(tmp_path: Path, tiny_checkpoint) -> None:
+    import msg_adapters
+    from e2depth_ros.replay.runner import ReplayConfig, replay_bag
+
+    rng = np.random.default_rng(6)
+    batches = random_batches(rng, T0, T0 + 150_000_000, 6, 100)
+    truncated = msg_adapters.encode_event_array(batches[2])[:-40]
+    depth = [(T0 + k * 50_000_000, np.full((H, W), 5.0, np.float32)) for k in (1, 2, 3)]
+    path = write_bag(tmp_path / "bad_msg", batches, depth, extra_raw=((int(batches[2].t[0]) + 1, truncated),))
+    for sync in ("frames", "fixed"):
+        result = replay_bag(path, _estimator(tiny_checkpoint), ReplayConfig(sync=sync))
+        assert result.decode_errors == 1, sync
+        assert result.messages == 7 and result.frames_scored >= 2, sync

@@ -1,0 +1,147 @@
+"""ROS 2 mcap bags in the converted-MVSEC layout, written with our own event encoders.
+
+Topics: ``/davis/left/events`` (dvs_msgs/msg/EventArray, driver-like packets of
+variable duration around 1/30 s), ``/davis/left/depth_image_raw`` (32FC1 m,
+NaN invalid), ``/davis/left/camera_info``, and optionally
+``/event_camera/events`` (event_camera_msgs/msg/EventPacket, ``libcaer_cmp``)
+as a live libcaer_driver would publish.  Bag time = header stamp = first event
+time of a packet (depth: its stamp), as in MVSEC.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+import msg_adapters
+from e2depth_ros.errors import BagError
+from e2depth_ros.types import EventBatch
+
+__all__ = [
+    "CAMERA_INFO_TOPIC",
+    "DEPTH_TOPIC",
+    "EVENTS_TOPIC",
+    "EVENT_PACKET_TOPIC",
+    "make_typestore",
+    "packet_bounds",
+    "write_bag",
+]
+
+EVENTS_TOPIC = "/davis/left/events"
+DEPTH_TOPIC = "/davis/left/depth_image_raw"
+CAMERA_INFO_TOPIC = "/davis/left/camera_info"
+EVENT_PACKET_TOPIC = "/event_camera/events"
+FRAME_ID = "davis_left_optical"
+_INTERFACES = Path(msg_adapters.__file__).resolve().parent / "interfaces"
+
+
+def make_typestore():  # noqa: ANN201 - rosbags Typestore
+    """ROS 2 Humble typestore plus dvs_msgs and event_camera_msgs from our interface packages."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    types = {}
+    for msg_file in sorted(_INTERFACES.glob("*/msg/*.msg")):
+        name = f"{msg_file.parent.parent.name}/msg/{msg_file.stem}"
+        types.update(get_types_from_msg(msg_file.read_text(), name))
+    store.register(types)
+    return store
+
+
+def packet_bounds(t_first: int, t_last: int, rng: np.random.Generator, rate_hz: float = 30.0, jitter: float = 0.3):
+    """Packet start times (ns, 1 us grid) from ``t_first`` until past ``t_last``: durations
+    ``1/rate_hz * U(1 - jitter, 1 + jitter)``, like a driver's streaming rate with scheduling noise."""
+    span = max(t_last - t_first, 0) + 1
+    mean_us = 1e6 / rate_hz
+    n = int(span / 1000 / (mean_us * (1 - jitter))) + 2
+    durations = np.rint(mean_us * rng.uniform(1 - jitter, 1 + jitter, n)).astype(np.int64) * 1000
+    bounds = t_first + np.concatenate([[0], np.cumsum(durations)])
+    return bounds[: int(np.searchsorted(bounds, t_last, side="right")) + 1]
+
+
+def _stamp(store, t_ns: int):  # noqa: ANN202
+    return store.types["builtin_interfaces/msg/Time"](sec=int(t_ns // 10**9), nanosec=int(t_ns % 10**9))
+
+
+def _header(store, t_ns: int, frame_id: str):  # noqa: ANN202
+    return store.types["std_msgs/msg/Header"](stamp=_stamp(store, t_ns), frame_id=frame_id)
+
+
+def _camera_info(store, t_ns: int, meta: dict, frame_id: str):  # noqa: ANN202
+    fx, fy, cx, cy = meta["fx"], meta["fy"], meta["cx"], meta["cy"]
+    return store.types["sensor_msgs/msg/CameraInfo"](
+        header=_header(store, t_ns, frame_id),
+        height=int(meta["height"]),
+        width=int(meta["width"]),
+        distortion_model="plumb_bob",
+        d=np.zeros(5),
+        k=np.array([fx, 0, cx, 0, fy, cy, 0, 0, 1], float),
+        r=np.eye(3).ravel(),
+        p=np.array([fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0], float),
+        binning_x=0,
+        binning_y=0,
+        roi=store.types["sensor_msgs/msg/RegionOfInterest"](
+            x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+        ),
+    )
+
+
+def _depth_image(store, t_ns: int, depth: np.ndarray, frame_id: str):  # noqa: ANN202
+    h, w = depth.shape
+    return store.types["sensor_msgs/msg/Image"](
+        header=_header(store, t_ns, frame_id),
+        height=h,
+        width=w,
+        encoding="32FC1",
+        is_bigendian=0,
+        step=w * 4,
+        data=np.frombuffer(depth.astype("<f4").tobytes(), np.uint8),
+    )
+
+
+def write_bag(
+    path: str | Path,
+    events: EventBatch,
+    depth_m: np.ndarray,
+    stamps_ns: np.ndarray,
+    meta: dict,
+    rng: np.random.Generator,
+    *,
+    event_packets: bool = False,
+    frame_id: str = FRAME_ID,
+) -> Path:
+    """Write a rosbag2 (storage mcap, version 9) directory at ``path``; it must not exist yet."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    path = Path(path)
+    if path.exists():
+        msg = f"{path}: bag output already exists"
+        raise BagError(msg)
+    store = make_typestore()
+    t_first = int(events.t[0]) if len(events) else int(stamps_ns[0])
+    t_last = int(events.t[-1]) if len(events) else int(stamps_ns[-1])
+    bounds = packet_bounds(t_first, t_last, rng)
+    cuts = np.searchsorted(events.t, bounds, side="left")
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        ev_conn = writer.add_connection(EVENTS_TOPIC, msg_adapters.DVS_EVENT_ARRAY, typestore=store)
+        depth_conn = writer.add_connection(DEPTH_TOPIC, "sensor_msgs/msg/Image", typestore=store)
+        info_conn = writer.add_connection(CAMERA_INFO_TOPIC, "sensor_msgs/msg/CameraInfo", typestore=store)
+        pk_conn = None
+        if event_packets:
+            pk_conn = writer.add_connection(EVENT_PACKET_TOPIC, msg_adapters.EVENT_PACKET, typestore=store)
+        seq = 0
+        for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
+            if hi <= lo:
+                continue
+            batch = events.slice(int(lo), int(hi))
+            stamp = int(batch.t[0])
+            writer.write(ev_conn, stamp, msg_adapters.encode_event_array(batch, frame_id=frame_id))
+            if pk_conn is not None:
+                raw = msg_adapters.encode_event_packet(batch, "libcaer_cmp", frame_id=frame_id, seq=seq)
+                writer.write(pk_conn, stamp, raw)
+            seq += 1
+        for stamp, depth in zip(stamps_ns.tolist(), depth_m, strict=True):
+            writer.write(info_conn, stamp, store.serialize_cdr(_camera_info(store, stamp, meta, frame_id), info_conn.msgtype))
+            writer.write(depth_conn, stamp, store.serialize_cdr(_depth_image(store, stamp, depth, frame_id), depth_conn.msgtype))
+    return path

@@ -1,0 +1,68 @@
+"""Stats, diagnostics levels, the log line and the QoS table."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.qos import HistoryPolicy, ReliabilityPolicy
+
+from e2depth_ros.errors import ConfigError
+from e2depth_ros.node.inference_worker import WorkerCounters
+from e2depth_ros.node.qos import events_qos, output_qos
+from e2depth_ros.node.stats import LatencyWindow, diagnostic_status, log_line, stats_dict, stats_json
+from e2depth_ros.pipeline import PipelineCounters
+
+
+def _stats(**pipeline) -> dict:
+    lat = LatencyWindow(size=4)
+    for ms in (1.0, 2.0, 3.0, 4.0, 100.0):  # the window keeps the last 4
+        lat.add(ms, ms / 2)
+    return stats_dict(
+        PipelineCounters(**pipeline),
+        WorkerCounters(submitted=5, processed=4, dropped=1, max_backlog_seen=2),
+        published=4,
+        internal_errors=0,
+        timings=lat.summary(),
+        events_type="dvs_msgs/msg/EventArray",
+        last_stamp_ns=123,
+        uptime_s=1.0,
+    )
+
+
+def test_stats_are_json_and_percentiles_cover_the_recent_window():
+    s = _stats(windows=5, windows_inferred=4, windows_dropped=1, resets_by_reason={"time_gap": 1})
+    back = json.loads(stats_json(s))
+    assert back["windows"] == 5 and back["resets_by_reason"] == {"time_gap": 1} and back["published"] == 4
+    assert back["latency_ms_p50"] == pytest.approx(3.5) and back["latency_ms_max"] == 100.0
+    assert back["infer_ms_p50"] == pytest.approx(1.75)
+    assert back["max_backlog_seen"] == 2 and back["rss_mb"] > 0 and back["max_rss_mb"] >= back["rss_mb"] - 1
+
+
+def test_diagnostics_level_follows_what_happened_since_the_previous_period():
+    prev = _stats(windows=5)
+    assert diagnostic_status(_stats(windows=9), prev, name="n", hardware_id="h").level == DiagnosticStatus.OK
+    dropped = diagnostic_status(_stats(windows=9, windows_dropped=2), prev, name="n", hardware_id="h")
+    assert dropped.level == DiagnosticStatus.WARN and "dropped" in dropped.message
+    bad = diagnostic_status(_stats(windows=9, decode_errors=1), prev, name="n", hardware_id="h")
+    assert bad.level == DiagnosticStatus.WARN and "malformed" in bad.message
+    idle = diagnostic_status(_stats(), None, name="n", hardware_id="h")
+    assert idle.level == DiagnosticStatus.WARN and {kv.key for kv in idle.values} >= {"published", "windows"}
+
+
+def test_log_line_reports_rates_and_deltas():
+    prev = _stats(windows=5, decode_errors=1)
+    line = log_line(_stats(windows=9, decode_errors=3, windows_dropped=2), prev, period_s=2.0)
+    assert "2 windows dropped" in line and "2 malformed messages" in line and "latency p50 3.5 ms" in line
+
+
+def test_qos_table():
+    q = events_qos()
+    assert (q.reliability, q.history, q.depth) == (ReliabilityPolicy.BEST_EFFORT, HistoryPolicy.KEEP_LAST, 100)
+    assert events_qos("reliable", 7).reliability == ReliabilityPolicy.RELIABLE
+    assert output_qos().reliability == ReliabilityPolicy.RELIABLE
+    with pytest.raises(ConfigError, match=r"reliability must be one of .* got 'fast'"):
+        events_qos("fast")
+    with pytest.raises(ConfigError, match="qos_depth must be >= 1, got 0"):
+        events_qos(depth=0)

@@ -1,0 +1,36 @@
+"""The shared ``ros_env`` / ``ros_spawn`` fixtures of test/conftest.py behave as documented."""
+
+from __future__ import annotations
+
+import signal
+import sys
+
+import pytest
+
+
+def test_ros_env_isolates_the_graph(ros_env: dict[str, str]) -> None:
+    assert 1 <= int(ros_env["ROS_DOMAIN_ID"]) <= 101
+    assert ros_env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert "ROS_LOCALHOST_ONLY" not in ros_env
+
+
+def test_unique_topic_has_one_prefix_per_test(unique_topic) -> None:
+    again = [unique_topic("a"), unique_topic("a")]
+    assert again[0] == again[1]  # one prefix per test
+    assert again[0].endswith("/a") and again[0].startswith("/e2d_")
+
+
+def test_wait_for_returns_the_matching_line_and_reports_exit(ros_spawn) -> None:
+    proc = ros_spawn([sys.executable, "-c", "print('starting'); print('READY 42'); raise SystemExit(3)"])
+    assert proc.wait_for(r"READY \d+", timeout=20) == "READY 42"
+    with pytest.raises(AssertionError, match=r"exited \(3\) before printing 'never'"):
+        proc.wait_for("never", timeout=20)
+    assert "starting" in proc.output()
+
+
+def test_stop_interrupts_a_running_process(ros_spawn) -> None:
+    code = "import time; print('up', flush=True); time.sleep(60)"
+    proc = ros_spawn([sys.executable, "-c", code])
+    proc.wait_for("^up$", timeout=20)
+    assert proc.stop(timeout=10) != 0  # KeyboardInterrupt from SIGINT
+    assert proc.proc.returncode in {1, -signal.SIGINT}

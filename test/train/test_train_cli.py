@@ -1,0 +1,79 @@
+"""``e2depth train`` end to end on simulator fixture shards and a simulator bag (tiny model, few steps)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from e2depth_ros.model import load_checkpoint
+
+FIXTURE_CKPT = Path(__file__).resolve().parents[1] / "data" / "official_fixture" / "official_full.pth.tar"
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_torch_thread():
+    """Two shared cores: one thread avoids oversubscription stalls."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def sim_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from e2depth_ros.sim.cli import main as simulate
+
+    root = tmp_path_factory.mktemp("sim")
+    assert simulate(["--out", str(root), "--fixture", "--sequences", "3", "--seed", "11", "--format", "both"]) == 0
+    return root
+
+
+def _args(sim_root: Path, out: Path, *extra: str) -> list[str]:
+    return [
+        "--data", str(sim_root), "--out", str(out), "--steps", "3", "--seq-len", "3", "--batch", "2",
+        "--crop", "32", "--scale", "1", "--base-channels", "4", "--log-every", "1", "--val-frames", "4", *extra,
+    ]  # fmt: skip
+
+
+def test_train_cli_on_shards_writes_checkpoint_with_provenance(sim_root: Path, tmp_path: Path, capsys) -> None:
+    from e2depth_ros.train.cli import main
+
+    assert main(_args(sim_root, tmp_path / "run", "--si-lambda", "0.5")) == 0
+    assert "trained 3 steps" in capsys.readouterr().out
+    loaded = load_checkpoint(tmp_path / "run" / "last.pt")
+    meta = loaded.meta
+    assert meta["steps"] == 3 and meta["train_config"]["si_lambda"] == 0.5
+    assert meta["data"]["train"] and meta["data"]["val"]  # the val/ split was found and used
+    assert str(sim_root) in meta["data"]["dataset_json_sha256"]
+    assert meta["metrics"]["metric"]["all"]["frames"] > 0
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["steps"] == 3 and summary["validation"]["frames"] > 0
+    # resume continues the step count and keeps the architecture
+    resumed = tmp_path / "run2"
+    assert main([*_args(sim_root, resumed), "--resume", str(tmp_path / "run" / "last.pt")]) == 0
+    assert load_checkpoint(resumed / "last.pt").meta["steps"] == 6
+
+
+def test_train_cli_from_a_bag_with_official_init(sim_root: Path, tmp_path: Path) -> None:
+    from e2depth_ros.train.cli import main
+
+    bags = sorted(sim_root.glob("**/metadata.yaml"))
+    assert bags, "the simulator wrote no mcap bag"
+    bag = bags[0].parent
+    args = _args(sim_root, tmp_path / "bagrun", "--init", str(FIXTURE_CKPT), "--val-data", str(bag))
+    args[1] = str(bag)  # --data BAG
+    assert main(args) == 0
+    meta = load_checkpoint(tmp_path / "bagrun" / "last.pt").meta
+    assert meta["init"]["layout"] == "official_full"
+    assert meta["data"]["train"] == [str(bag)] and meta["data"]["val"] == [str(bag)]
+
+
+def test_train_cli_errors_are_one_line(tmp_path: Path, capsys) -> None:
+    from e2depth_ros.train.cli import main
+
+    assert main(["--data", str(tmp_path / "missing"), "--out", str(tmp_path / "o")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("e2depth train: error:") and "missing" in err and len(err.splitlines()) == 1
