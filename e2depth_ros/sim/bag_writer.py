@@ -130,18 +130,30 @@ def write_bag(
         pk_conn = None
         if event_packets:
             pk_conn = writer.add_connection(EVENT_PACKET_TOPIC, msg_adapters.EVENT_PACKET, typestore=store)
+        frames = list(zip(stamps_ns.tolist(), depth_m, strict=True))
+        next_frame = 0
+
+        def flush_frames(until_ns: int) -> None:
+            nonlocal next_frame
+            while next_frame < len(frames) and frames[next_frame][0] <= until_ns:
+                stamp, depth = frames[next_frame]
+                info = _camera_info(store, stamp, meta, frame_id)
+                writer.write(info_conn, stamp, store.serialize_cdr(info, info_conn.msgtype))
+                image = _depth_image(store, stamp, depth, frame_id)
+                writer.write(depth_conn, stamp, store.serialize_cdr(image, depth_conn.msgtype))
+                next_frame += 1
+
         seq = 0
         for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
             if hi <= lo:
                 continue
             batch = events.slice(int(lo), int(hi))
             stamp = int(batch.t[0])
+            flush_frames(stamp)
             writer.write(ev_conn, stamp, msg_adapters.encode_event_array(batch, frame_id=frame_id))
             if pk_conn is not None:
                 raw = msg_adapters.encode_event_packet(batch, "libcaer_cmp", frame_id=frame_id, seq=seq)
                 writer.write(pk_conn, stamp, raw)
             seq += 1
-        for stamp, depth in zip(stamps_ns.tolist(), depth_m, strict=True):
-            writer.write(info_conn, stamp, store.serialize_cdr(_camera_info(store, stamp, meta, frame_id), info_conn.msgtype))
-            writer.write(depth_conn, stamp, store.serialize_cdr(_depth_image(store, stamp, depth, frame_id), depth_conn.msgtype))
+        flush_frames(np.iinfo(np.int64).max)
     return path
