@@ -59,6 +59,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=7, help="simulator seed")
     p.add_argument("--checkpoint", type=Path, help="use this checkpoint instead of the shipped model")
     p.add_argument("--random-weights", action="store_true", help="ignore the shipped model")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
     p.add_argument("--sync", choices=("frames", "fixed"), default="frames", help="replay synchronisation")
     return p
 
@@ -130,6 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s", stream=sys.stderr)
     from e2depth_ros.evaluation.metrics import format_table
+    from e2depth_ros.evaluation.runtime import torch_threads
     from e2depth_ros.replay.cli import report
     from e2depth_ros.replay.runner import ReplayConfig, replay_bag, save_predictions
 
@@ -143,7 +145,8 @@ def main(argv: list[str] | None = None) -> int:
         bag = _simulate(out / "sim", args)
         estimator, model_desc = _estimator(args)
         print(f"[2/3] replaying {bag} with {model_desc} (sync {args.sync}) ...", flush=True)
-        result = replay_bag(bag, estimator, ReplayConfig(sync=args.sync, keep_predictions=True))
+        with torch_threads(args.threads):
+            result = replay_bag(bag, estimator, ReplayConfig(sync=args.sync, keep_predictions=True))
     except E2DepthError as err:
         print(f"e2depth demo: error: {err}", file=sys.stderr)
         return 1

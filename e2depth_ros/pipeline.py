@@ -32,6 +32,7 @@ from e2depth_ros.errors import ConfigError, DecodeError
 from e2depth_ros.events.voxel_grid import VoxelGridBuilder
 from e2depth_ros.events.windowing import DEFAULT_MAX_GAP_NS, FixedDurationWindower
 from e2depth_ros.types import DepthFrame, EventBatch, Window
+from msg_adapters import StreamDecoder
 
 if TYPE_CHECKING:
     from e2depth_ros.model import DepthEstimator
@@ -123,8 +124,6 @@ class DepthPipeline:
         self._event_mask = event_mask
         self._decoder = None
         if events_type is not None:
-            from msg_adapters import StreamDecoder
-
             self._decoder = StreamDecoder(events_type)
         self._windower = FixedDurationWindower(window_ns=window_ns, max_gap_ns=max_gap_ns)
         self._lock = threading.Lock()
@@ -135,7 +134,7 @@ class DepthPipeline:
         self._last_end_ns: int | None = None
         self._mark_next: Reason | None = None
         self._size_change: Reason | None = None
-        self._carry_reset: tuple[int, Reason] | None = None
+        self._carried: list[tuple[int, Reason]] = []  # resets of dropped windows, by window sequence
         self._builder: VoxelGridBuilder | None = None
         self._grid_size: tuple[int, int] | None = None
         self._stepped = False
@@ -198,8 +197,8 @@ class DepthPipeline:
         with self._lock:
             pending = self._pending.pop(id(window), None)
             self._counters.windows_dropped += 1
-            if pending is not None and pending.reset_reason is not None and self._carry_reset is None:
-                self._carry_reset = (pending.seq, pending.reset_reason)
+            if pending is not None and pending.reset_reason is not None:
+                self._carried.append((pending.seq, pending.reset_reason))
 
     def _restart_stream(self, reason: Reason) -> None:
         """Caller holds the lock."""
@@ -246,9 +245,11 @@ class DepthPipeline:
             reason = pending.reset_reason if pending is not None else None
             if window.discontinuity and reason is None:
                 reason = (RESET_TIME_GAP, "stream discontinuity")
-            if self._carry_reset is not None and (pending is None or pending.seq > self._carry_reset[0]):
-                reason = reason or self._carry_reset[1]
-                self._carry_reset = None
+            # a reset carried by a dropped window applies to the first later window that is inferred
+            due = [c for c in self._carried if pending is None or c[0] < pending.seq]
+            if due:
+                self._carried = [c for c in self._carried if c not in due]
+                reason = reason or due[-1][1]
         width = self._size[0] or window.events.width
         height = self._size[1] or window.events.height
         if self._builder is None or self._grid_size != (width, height):

@@ -17,12 +17,12 @@ from msg_adapters.dvs import decode_event_array, encode_event_array
 from msg_adapters.event_packet import (
     DECODERS,
     ENCODERS,
-    PayloadDecoder,
     encode_event_packet,
     read_packet,
     unknown_encoding,
 )
 from msg_adapters.geometry import make_batch
+from msg_adapters.payload import PayloadDecoderBase
 from msg_adapters.ros1_dvs import decode_event_array_ros1, encode_event_array_ros1
 
 __all__ = [
@@ -58,7 +58,7 @@ class StreamDecoder:
             msg = f"unknown event message type {type_name!r} (known: {', '.join(TYPE_NAMES)})"
             raise DecodeError(msg)
         self.type_name = type_name
-        self._decoders: dict[tuple[str, int, int], PayloadDecoder] = {}
+        self._decoders: dict[tuple[str, int, int], PayloadDecoderBase] = {}
         self._last_seq: int | None = None
         self.seq_gaps = 0
 

@@ -39,6 +39,7 @@ LATER_EVENT_STRIDE = 16
 LAST_EVENT_SIZE = 15  # a later event without its trailing pad byte
 #: serializers may pad the whole message to an 8-byte multiple; more than this is a lying count
 MAX_TRAILING_BYTES = 7
+CHUNK_EVENTS = 1 << 15  # 512 KiB of message per step
 _FIELD_TYPES = {"x": "u2", "y": "u2", "sec": "i4", "nsec": "u4", "polarity": "u1"}
 
 
@@ -68,12 +69,15 @@ def decode_fields(
         views = {
             k: _field(buf, order, k, base + off, n - 1, LATER_EVENT_STRIDE) for k, off in LATER_EVENT_OFFSETS.items()
         }
-        x[1:] = views["x"]
-        y[1:] = views["y"]
-        pol[1:] = views["polarity"]
-        rest = t[1:]
-        np.multiply(views["sec"], np.int64(NS_PER_S), out=rest)
-        np.add(rest, views["nsec"], out=rest)
+        # chunked so that the five strided passes over each part of the buffer hit the cache
+        for lo in range(0, n - 1, CHUNK_EVENTS):
+            hi = min(lo + CHUNK_EVENTS, n - 1)
+            x[1 + lo : 1 + hi] = views["x"][lo:hi]
+            y[1 + lo : 1 + hi] = views["y"][lo:hi]
+            pol[1 + lo : 1 + hi] = views["polarity"][lo:hi]
+            rest = t[1 + lo : 1 + hi]
+            np.multiply(views["sec"][lo:hi], np.int64(NS_PER_S), out=rest)
+            np.add(rest, views["nsec"][lo:hi], out=rest)
     p = np.not_equal(pol, 0).view(np.int8)
     p <<= 1
     p -= 1

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
@@ -22,6 +21,7 @@ from msg_adapters.evt3 import Evt3Decoder, encode_evt3
 from msg_adapters.libcaer import LibcaerDecoder, encode_libcaer
 from msg_adapters.libcaer_cmp import LibcaerCmpDecoder, encode_libcaer_cmp
 from msg_adapters.mono import MonoDecoder, encode_mono
+from msg_adapters.payload import PayloadDecoderBase
 
 __all__ = [
     "DECODERS",
@@ -29,7 +29,6 @@ __all__ = [
     "MAX_TRAILING_BYTES",
     "TYPE_NAME",
     "Packet",
-    "PayloadDecoder",
     "encode_event_packet",
     "read_packet",
 ]
@@ -38,20 +37,10 @@ TYPE_NAME = "event_camera_msgs/msg/EventPacket"
 MAX_TRAILING_BYTES = 7
 
 
-class PayloadDecoder(Protocol):
-    """One stream's decoder for one encoding: (x, y, t ns, p ±1) per payload, state kept between calls."""
-
-    def decode(
-        self, payload: np.ndarray, time_base: int, big_endian: bool
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]: ...
-
-    def reset(self) -> None: ...
-
-
 PayloadEncoder = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, bool], bytes]
 
 #: encoding -> decoder class (one instance per stream and geometry)
-DECODERS: dict[str, type[PayloadDecoder]] = {
+DECODERS: dict[str, type[PayloadDecoderBase]] = {
     "evt3": Evt3Decoder,
     "libcaer_cmp": LibcaerCmpDecoder,
     "libcaer": LibcaerDecoder,

@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from e2depth_ros.errors import DecodeError
+from msg_adapters.payload import PayloadDecoderBase
 from msg_adapters.tokens import (
     changed,
     counts_at,
@@ -67,11 +68,8 @@ _UNKNOWN = np.ones(16, bool)
 _UNKNOWN[list(KNOWN_CODES)] = False
 
 
-class Evt3Decoder:
+class Evt3Decoder(PayloadDecoderBase):
     """Stateful evt3 decoder for one stream (one sensor); :meth:`reset` on a stream restart."""
-
-    def __init__(self) -> None:
-        self.reset()
 
     def reset(self) -> None:
         self.y = 0

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from e2depth_ros.errors import DecodeError
+from msg_adapters.payload import PayloadDecoderBase, require_whole
 
 __all__ = ["ENCODING", "LibcaerDecoder", "encode_libcaer"]
 
@@ -32,19 +33,14 @@ def _dtype(big_endian: bool) -> np.dtype:
     return np.dtype([("data", order + "u4"), ("ts", order + "i4")])
 
 
-class LibcaerDecoder:
-    """libcaer decoder (no state across packets; :meth:`reset` exists for the common interface)."""
-
-    def reset(self) -> None:
-        """Nothing to reset: every packet carries its own time base."""
+class LibcaerDecoder(PayloadDecoderBase):
+    """libcaer decoder; stateless, every packet carries its own time base."""
 
     def decode(
         self, payload: np.ndarray, time_base: int, big_endian: bool
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(x, y, t ns, p ±1) of one packet's payload (uint8 bytes)."""
-        if payload.shape[0] % EVENT_SIZE:
-            msg = f"{ENCODING}: payload of {payload.shape[0]} bytes is not a whole number of 8-byte events"
-            raise DecodeError(msg)
+        require_whole(payload, EVENT_SIZE, ENCODING, "8-byte events")
         ev = payload.view(_dtype(big_endian))
         data = ev["data"]
         ts = ev["ts"].astype(np.int64)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from msg_adapters.payload import PayloadDecoderBase
 from msg_adapters.tokens import (
     changed,
     counts_at,
@@ -42,11 +43,8 @@ OFFSET_BITS = 24
 NS_PER_US = 1000
 
 
-class LibcaerCmpDecoder:
+class LibcaerCmpDecoder(PayloadDecoderBase):
     """Stateful libcaer_cmp decoder for one stream; :meth:`reset` on a stream restart."""
-
-    def __init__(self) -> None:
-        self.reset()
 
     def reset(self) -> None:
         self.x = 0

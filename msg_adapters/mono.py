@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from e2depth_ros.errors import DecodeError
+from msg_adapters.payload import PayloadDecoderBase, require_whole
 
 __all__ = ["ENCODING", "MonoDecoder", "encode_mono"]
 
@@ -22,19 +22,14 @@ X_MASK = 0xFFFF
 DT_MASK = 0xFFFFFFFF
 
 
-class MonoDecoder:
-    """mono decoder (no state across packets; :meth:`reset` exists for the common interface)."""
-
-    def reset(self) -> None:
-        """Nothing to reset: every packet carries its own time base."""
+class MonoDecoder(PayloadDecoderBase):
+    """mono decoder; stateless, every packet carries its own time base."""
 
     def decode(
         self, payload: np.ndarray, time_base: int, big_endian: bool
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(x, y, t ns, p ±1) of one packet's payload (uint8 bytes)."""
-        if payload.shape[0] % EVENT_SIZE:
-            msg = f"{ENCODING}: payload of {payload.shape[0]} bytes is not a whole number of 8-byte events"
-            raise DecodeError(msg)
+        require_whole(payload, EVENT_SIZE, ENCODING, "8-byte events")
         words = payload.view(">u8" if big_endian else "<u8")
         t = (words & DT_MASK).astype(np.int64)
         t += int(time_base)

@@ -9,11 +9,12 @@ value carried over from the previous packet.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import numpy as np
 
-from e2depth_ros.errors import DecodeError
+from msg_adapters.payload import require_whole
 
 __all__ = ["emit_order", "last_value", "split_tokens", "vector_events"]
 
@@ -38,9 +39,7 @@ def in_chunks(
 
 def split_tokens(payload: np.ndarray, big_endian: bool, what: str) -> tuple[np.ndarray, np.ndarray]:
     """(code, 12-bit payload) per 16-bit word of ``payload`` (uint8 bytes)."""
-    if payload.shape[0] % 2:
-        msg = f"{what}: payload of {payload.shape[0]} bytes is not a whole number of 16-bit words"
-        raise DecodeError(msg)
+    require_whole(payload, 2, what, "16-bit words")
     words = payload.view(">u2" if big_endian else "<u2")
     return (words >> CODE_SHIFT).astype(np.uint8), words & PAYLOAD_MASK
 
@@ -48,6 +47,29 @@ def split_tokens(payload: np.ndarray, big_endian: bool, what: str) -> tuple[np.n
 def running_count(mask: np.ndarray) -> np.ndarray:
     """Inclusive running count of a bool mask (int32; a chunk holds far fewer than 2^31 words)."""
     return np.cumsum(mask, dtype=np.int32)
+
+
+def scan(values: np.ndarray) -> np.ndarray:
+    """Inclusive prefix sum of an int64 array: the decoders' one sequential step.
+
+    numpy's accumulate is latency-bound (about 2 ns per element); torch's CPU
+    cumsum is several times faster, so it is used when torch is installed.
+    """
+    cumsum = _torch_cumsum()
+    return np.cumsum(values) if cumsum is None else cumsum(values)
+
+
+@functools.cache
+def _torch_cumsum() -> Callable[[np.ndarray], np.ndarray] | None:
+    try:
+        import torch
+    except ImportError:
+        return None
+
+    def cumsum(values: np.ndarray) -> np.ndarray:
+        return torch.cumsum(torch.from_numpy(values), 0).numpy()
+
+    return cumsum
 
 
 _COUNT_BITS = 21  # 3 counts per int64; CHUNK_WORDS < 2^21
@@ -63,7 +85,7 @@ def counts_at(code: np.ndarray, kinds: tuple[int, ...], at: np.ndarray) -> list[
     lut = np.zeros(256, np.int64)
     for i, kind in enumerate(kinds):
         lut[kind] += 1 << (_COUNT_BITS * i)
-    packed = np.cumsum(np.take(lut, code))[at]
+    packed = scan(np.take(lut, code))[at]
     field = (1 << _COUNT_BITS) - 1
     return [(packed >> (_COUNT_BITS * i)) & field for i in range(len(kinds))]
 

@@ -10,13 +10,15 @@ bytes / events in the same process:
   The Python-object baseline takes seconds per million events, so above 100k
   events it is timed on the first 100k events of the same data (a rate).
 * EventPacket encodings: absolute throughput (no ROS baseline decodes them).
-* voxel grid vs the straightforward official-style torch ``index_add_`` code.
+* voxel grid vs the straightforward official-style torch ``index_add_`` code,
+  run with one torch thread like the single-threaded numpy path.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 
@@ -115,6 +117,19 @@ def torch_reference_voxel_grid(batch: EventBatch, num_bins: int = BINS) -> objec
     return grid.view(num_bins, h, w)
 
 
+@contextlib.contextmanager
+def _torch_threads(n: int) -> Iterator[None]:
+    """Time the torch reference single-threaded like our numpy path (restores the setting)."""
+    import torch
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
 def _rate(n: int, seconds: float) -> float:
     return n / seconds / 1e6
 
@@ -163,7 +178,8 @@ def run(quick: bool) -> list[Result]:
 
         args = (batch.x, batch.y, batch.t, batch.p, BINS, WIDTH, HEIGHT)
         ours_ms = best_of(lambda args=args: events_to_voxel_grid(*args), repeat) * 1e3
-        ref_ms = best_of(lambda batch=batch: torch_reference_voxel_grid(batch), repeat) * 1e3
+        with _torch_threads(1):
+            ref_ms = best_of(lambda batch=batch: torch_reference_voxel_grid(batch), repeat) * 1e3
         results.append(
             Result(
                 SECTION,

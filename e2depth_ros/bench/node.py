@@ -42,7 +42,7 @@ _REPO = Path(__file__).resolve().parents[2]
 
 
 @contextmanager
-def _node_process(env: dict[str, str], device: str, ns: str):  # noqa: ANN202
+def _node_process(env: dict[str, str], device: str, ns: str):
     args = [
         sys.executable, "-m", "e2depth_ros.node.depth_node", "--ros-args", "-r", f"__ns:={ns}",
         "-p", "allow_random_weights:=true", "-p", f"device:={device}", "-p", f"events_topic:={ns}/events",
@@ -63,9 +63,8 @@ def _node_process(env: dict[str, str], device: str, ns: str):  # noqa: ANN202
 
 def _messages(rate: float, t0_ns: int, duration_s: float, rng: np.random.Generator) -> list[tuple[int, bytes]]:
     """(last event time ns, CDR bytes) for 30 Hz messages of uniformly random events at ``rate`` ev/s."""
-    from msg_adapters import encode_event_array
-
     from e2depth_ros.types import EventBatch
+    from msg_adapters import encode_event_array
 
     period_ns = round(1e9 / MESSAGE_HZ)
     per_msg = round(rate / MESSAGE_HZ)
@@ -113,12 +112,12 @@ class _Listener:
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
         self.thread.start()
 
-    def _on_depth(self, msg) -> None:  # noqa: ANN001 - sensor_msgs/Image
+    def _on_depth(self, msg) -> None:
         now = time.monotonic_ns()
         with self.lock:
             self.arrivals.append((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, now))
 
-    def _on_stats(self, msg) -> None:  # noqa: ANN001 - std_msgs/String
+    def _on_stats(self, msg) -> None:
         with self.lock:
             self.stats = json.loads(msg.data)
 
@@ -147,6 +146,18 @@ def _stream(listener: _Listener, messages: list[tuple[int, bytes]]) -> list[tupl
     return sent
 
 
+def _wait_drained(listener: _Listener, timeout_s: float) -> None:
+    """Until fresh node stats show an empty backlog with every window inferred or dropped."""
+    time.sleep(0.6)  # > one stats period, so the stats seen below postdate the last message
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with listener.lock:
+            s = dict(listener.stats)
+        if s.get("backlog") == 0 and s.get("windows") == s.get("windows_inferred", 0) + s.get("windows_dropped", 0):
+            return
+        time.sleep(0.1)
+
+
 def _latencies_ms(arrivals: list[tuple[int, int]], sent: list[tuple[int, int]]) -> np.ndarray:
     """Per depth image: arrival - publish time of the first message with an event at or after the window end."""
     last = np.array([s[0] for s in sent], np.int64)
@@ -166,7 +177,7 @@ def _measure(listener: _Listener, rate: float, t0_ns: int, duration_s: float, de
         before = dict(listener.stats)
         listener.arrivals.clear()
     sent = _stream(listener, messages)
-    time.sleep(1.0)  # let the backlog drain and the stats refresh
+    _wait_drained(listener, timeout_s=15.0)
     with listener.lock:
         # a window ending at or before this segment's first event belongs to the previous segment
         arrivals = [a for a in listener.arrivals if a[0] > t0_ns]

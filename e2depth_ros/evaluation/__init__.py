@@ -1,7 +1,9 @@
 """Scoring against ground truth, shared by replay and training validation.
 
 ``metrics``: the paper's metrics (official quirks and a NaN-safe metric flavour);
-``bag``: reading MVSEC-layout ROS 2 bags (raw event messages + depth images).
+``bag``: reading MVSEC-layout ROS 2 bags (raw event messages + depth images);
+``frame_windows``: one event window per depth frame (replay ``--sync frames`` and training);
+``runtime``: scoped torch thread settings for the offline drivers.
 """
 
 from e2depth_ros.evaluation.metrics import (

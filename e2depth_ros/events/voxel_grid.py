@@ -24,6 +24,8 @@ from e2depth_ros.types import Window
 __all__ = ["VoxelGridBuilder", "events_to_voxel_grid", "normalize_voxel_grid"]
 
 TimeNorm = Literal["events", "window"]
+#: below ``cells / SMALL_INPUT_RATIO`` events one flat bincount beats per-bin runs
+SMALL_INPUT_RATIO = 4
 
 
 def _check_geometry(num_bins: int, width: int, height: int) -> None:
@@ -32,16 +34,38 @@ def _check_geometry(num_bins: int, width: int, height: int) -> None:
         raise ConfigError(msg)
 
 
+_BYTE_VALUES = np.arange(256)
+#: float sign of every byte value read as int8 / as uint8 (p > 0 is ON, anything else OFF)
+_SIGN_OF_BYTE = {
+    "i": np.where(_BYTE_VALUES.astype(np.uint8).view(np.int8) > 0, 1.0, -1.0),
+    "u": np.where(_BYTE_VALUES > 0, 1.0, -1.0),
+    "b": np.where(_BYTE_VALUES > 0, 1.0, -1.0),
+}
+
+
+def _signs(p: np.ndarray) -> np.ndarray:
+    """±1.0 per event; one-byte polarities go through a 256-entry table (much faster than ``np.where``)."""
+    if p.dtype.itemsize == 1 and p.dtype.kind in _SIGN_OF_BYTE:
+        return np.take(_SIGN_OF_BYTE[p.dtype.kind], p.view(np.uint8))
+    return np.where(p > 0, 1.0, -1.0)
+
+
 def _pixel_index(x: np.ndarray, y: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray | None]:
-    """Flat ``x + W y`` (intp, x and y truncated toward zero) and the in-bounds mask (None if all are)."""
+    """Flat ``x + W y`` (intp, x and y truncated toward zero) and the in-bounds mask (None if all are).
+
+    Unsigned integer coordinates (the decoders' u16) are range-checked in
+    their own dtype and widened once; other dtypes are truncated first.
+    """
     x, y = np.asarray(x), np.asarray(y)
-    xi = x.astype(np.intp, copy=False)
-    yi = y.astype(np.intp, copy=False)
-    inside = (xi < width) & (yi < height)
     if x.dtype.kind != "u" or y.dtype.kind != "u":
-        inside &= (xi >= 0) & (yi >= 0)
-    pix = yi * width
-    pix += xi
+        x = x.astype(np.intp)
+        y = y.astype(np.intp)
+        inside = (x >= 0) & (x < width) & (y >= 0) & (y < height)
+    else:
+        inside = (x < width) & (y < height)
+    pix = y.astype(np.intp)
+    pix *= width
+    pix += x
     return pix, (None if inside.all() else inside)
 
 
@@ -91,19 +115,21 @@ def events_to_voxel_grid(
     if inside is not None:
         dropped = n - int(np.count_nonzero(inside))
         pix, t, pol = (np.compress(inside, a) for a in (pix, t, pol))
-    ts = (t - t0).astype(np.float64)
+    ts = np.empty(t.shape[0], np.float64)
+    np.subtract(t, t0, out=ts, casting="unsafe")  # exact difference in t's dtype, then one cast
     ts *= num_bins - 1
     ts /= float(span)
-    sign = np.where(pol > 0, 1.0, -1.0)
-    if ts.size > 1 and bool((ts[1:] < ts[:-1]).any()):
-        acc = _accumulate_unsorted(ts, sign, pix, num_bins, hw)
+    sign = _signs(pol)
+    # per-bin runs pay off when events outnumber cells; small or unsorted inputs take one flat bincount
+    if ts.size * SMALL_INPUT_RATIO < num_bins * hw or bool((ts[1:] < ts[:-1]).any()):
+        acc = _accumulate_flat(ts, sign, pix, num_bins, hw)
     else:
         acc = _accumulate_sorted(ts, sign, pix, num_bins, hw)
     return acc.astype(np.float32).reshape(num_bins, height, width), dropped
 
 
 def _accumulate_sorted(ts: np.ndarray, sign: np.ndarray, pix: np.ndarray, num_bins: int, hw: int) -> np.ndarray:
-    """Float64 (B*H*W,) sums for time-sorted ``ts``.
+    """Float64 (B*H*W,) sums for time-sorted ``ts`` (which it overwrites).
 
     With sorted times the events whose lower bin is ``b`` form one contiguous
     run, found by ``searchsorted``; each run is accumulated with a small
@@ -112,35 +138,42 @@ def _accumulate_sorted(ts: np.ndarray, sign: np.ndarray, pix: np.ndarray, num_bi
     """
     edges = np.searchsorted(ts, np.arange(-1, num_bins + 1, dtype=np.float64), side="left")
     acc = np.zeros((num_bins, hw), np.float64)
+    w_right = np.empty(int(np.diff(edges).max(initial=0)), np.float64)
     for b in range(-1, num_bins):
         lo, hi = int(edges[b + 1]), int(edges[b + 2])
         if lo == hi:
             continue
-        frac = ts[lo:hi] - b
-        w_right = sign[lo:hi] * frac
+        weight = ts[lo:hi]  # consumed in place: t* -> fraction -> left weight
+        weight -= b
+        right = w_right[: hi - lo]
+        np.multiply(sign[lo:hi], weight, out=right)
+        np.subtract(sign[lo:hi], right, out=weight)
         if b >= 0:
-            acc[b] += np.bincount(pix[lo:hi], weights=sign[lo:hi] - w_right, minlength=hw)
+            acc[b] += np.bincount(pix[lo:hi], weights=weight, minlength=hw)
         if b + 1 < num_bins:
-            acc[b + 1] += np.bincount(pix[lo:hi], weights=w_right, minlength=hw)
+            acc[b + 1] += np.bincount(pix[lo:hi], weights=right, minlength=hw)
     return acc.reshape(-1)
 
 
-def _accumulate_unsorted(ts: np.ndarray, sign: np.ndarray, pix: np.ndarray, num_bins: int, hw: int) -> np.ndarray:
-    """Float64 (B*H*W,) sums for times in any order (one bincount over shifted flat indices).
+def _accumulate_flat(ts: np.ndarray, sign: np.ndarray, pix: np.ndarray, num_bins: int, hw: int) -> np.ndarray:
+    """Float64 (B*H*W,) sums for times in any order: one bincount over shifted flat indices.
 
     Bins are shifted by one and padded with a sink bin at each end, so bins
     outside ``[0, B)`` need no masking pass.
     """
     lower = np.floor(ts)
     w_right = sign * (ts - lower)
-    w_left = sign - w_right
-    b_left = np.clip(lower, -1, num_bins).astype(np.intp)
-    b_right = np.clip(lower + 1, -1, num_bins).astype(np.intp)
-    b_left += 1
-    b_right += 1
-    size = (num_bins + 2) * hw
-    acc = np.bincount(b_left * hw + pix, weights=w_left, minlength=size)
-    acc += np.bincount(b_right * hw + pix, weights=w_right, minlength=size)
+    n = ts.shape[0]
+    index = np.empty(2 * n, np.intp)
+    weight = np.empty(2 * n, np.float64)
+    np.subtract(sign, w_right, out=weight[:n])
+    weight[n:] = w_right
+    index[:n] = np.clip(lower, -1, num_bins) + 1
+    index[n:] = np.clip(lower + 1, -1, num_bins) + 1
+    index *= hw
+    index[:n] += pix
+    index[n:] += pix
+    acc = np.bincount(index, weights=weight, minlength=(num_bins + 2) * hw)
     return acc[hw : (num_bins + 1) * hw]
 
 

@@ -75,11 +75,15 @@ class _Stream:
         width, height, frame_id = self._geometry or (0, 0, "")
         return EventBatch.empty(width, height, frame_id)
 
-    def _geometry_changed(self, batch: EventBatch) -> bool:
+    def _runs(self, batch: EventBatch, last_t: int | None, max_gap_ns: int | None) -> list[tuple[int, int, bool]]:
+        """Count the batch's decoder drops and split it into sorted runs (see :func:`_segments`)."""
+        self.dropped_events += batch.dropped
+        if len(batch) == 0:
+            return []
         geometry = (batch.width, batch.height, batch.frame_id)
         changed = self._geometry is not None and geometry[:2] != self._geometry[:2]
         self._geometry = geometry
-        return changed
+        return _segments(batch.t, last_t, max_gap_ns, changed)
 
 
 class FixedDurationWindower(_Stream):
@@ -121,12 +125,8 @@ class FixedDurationWindower(_Stream):
 
     def push(self, batch: EventBatch) -> list[Window]:
         """Add a batch; return the windows it completed, oldest first."""
-        self.dropped_events += batch.dropped
         out: list[Window] = []
-        if len(batch) == 0:
-            return out
-        changed = self._geometry_changed(batch)
-        for lo, hi, is_break in _segments(batch.t, self._last_t, self.max_gap_ns, changed):
+        for lo, hi, is_break in self._runs(batch, self._last_t, self.max_gap_ns):
             if is_break and self._start is not None:
                 out += self._restart(int(batch.t[lo]))
             self._extend(batch.slice(lo, hi), out)
@@ -217,12 +217,8 @@ class FrameSyncWindower(_Stream):
 
     def push(self, batch: EventBatch) -> list[Window]:
         """Add events; returns the frame windows they completed."""
-        self.dropped_events += batch.dropped
         out: list[Window] = []
-        if len(batch) == 0:
-            return out
-        changed = self._geometry_changed(batch)
-        for lo, hi, is_break in _segments(batch.t, self._last_t, None, changed):
+        for lo, hi, is_break in self._runs(batch, self._last_t, None):
             if is_break:
                 self._restart()
             self._parts.append(batch.slice(lo, hi))

@@ -40,15 +40,18 @@ class Backend:
 
 
 class EagerBackend(Backend):
-    """Plain PyTorch eager execution in ``dtype`` (fp32 reference, or bf16/fp16 weights + channels_last)."""
+    """PyTorch eager: the fp32 reference network, or bf16/fp16 weights, channels-last, fp32 prediction layer."""
 
     def __init__(self, model: E2DepthNet, *, device: torch.device, dtype: torch.dtype, channels_last: bool) -> None:
         self.name = {torch.float32: "fp32", torch.bfloat16: "bf16", torch.float16: "fp16"}[dtype]
         self.device = device
         self.dtype = dtype
         self.memory_format = torch.channels_last if channels_last else torch.contiguous_format
-        net = copy.deepcopy(model).eval().to(device=device, dtype=dtype)
-        self.model = net.to(memory_format=self.memory_format)
+        if dtype == torch.float32:
+            net = copy.deepcopy(model).eval().to(device=device)
+            self.model = net.to(memory_format=self.memory_format)
+        else:
+            self.model = FastE2DepthNet(model, fp32_cell=False).eval().cast(dtype, device)
 
     def __call__(self, x: Tensor, states: list | None) -> tuple[Tensor, list]:
         x = x.to(device=self.device, dtype=self.dtype).contiguous(memory_format=self.memory_format)
@@ -74,8 +77,7 @@ class CompiledBackend(Backend):
         self.name = "bf16-compile" if dtype == torch.bfloat16 else "fp16-compile"
         self.device = device
         self.dtype = dtype
-        net = FastE2DepthNet(model).eval().to(device=device, dtype=dtype)
-        self.model = net.to(memory_format=torch.channels_last)
+        self.model = FastE2DepthNet(model).eval().cast(dtype, device)
         os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", str(cache_dir() / "inductor"))
         self._compiled = torch.compile(self.model, dynamic=False)
         self._zeros: dict[tuple[int, ...], list] = {}

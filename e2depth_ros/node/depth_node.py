@@ -16,7 +16,6 @@ import argparse
 import contextlib
 import importlib
 import logging
-import math
 import sys
 import time
 from pathlib import Path
@@ -26,9 +25,11 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSPolicyKind
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -40,6 +41,7 @@ from e2depth_ros.node.inference_worker import InferenceWorker
 from e2depth_ros.node.parameters import DVS_EVENT_ARRAY, EVENT_PACKET, PARAMETERS, NodeConfig, read_config
 from e2depth_ros.node.qos import events_qos, output_qos
 from e2depth_ros.node.stats import LatencyWindow, diagnostic_status, log_line, stats_dict, stats_json
+from e2depth_ros.pipeline import DepthPipeline
 from e2depth_ros.types import Window
 
 if TYPE_CHECKING:
@@ -142,7 +144,7 @@ class DepthNode(Node):
         self._events_sub = None
         self._events_type = ""
         self._cfg = cfg = read_config(self)
-        self._depth_range = (cfg.min_range_m or cfg.max_depth * math.exp(-cfg.alpha), cfg.max_range_m or cfg.max_depth)
+        self._depth_range = cfg.valid_range_m
         self._publish_color = cfg.publish_color
         self._camera_info: CameraInfo | None = load_camera_info(cfg.camera_info_file) if cfg.camera_info_file else None
         if cfg.events_type != "auto":
@@ -187,8 +189,6 @@ class DepthNode(Node):
             self._subscribe(cfg.events_type)
 
     def _subscribe(self, type_name: str) -> None:
-        from e2depth_ros.pipeline import DepthPipeline
-
         cfg = self._cfg
         self._pipeline = DepthPipeline(
             self._estimator,
@@ -203,7 +203,10 @@ class DepthNode(Node):
         self._events_type = type_name
         qos = events_qos(cfg.reliability, cfg.qos_depth)
         msg_class = _message_class(type_name)
-        self._events_sub = self.create_subscription(msg_class, self._topic, self._on_events, qos, raw=True)
+        callbacks = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos)
+        self._events_sub = self.create_subscription(
+            msg_class, self._topic, self._on_events, qos, event_callbacks=callbacks, raw=True
+        )
         self.get_logger().info(
             f"subscribed to {self._topic} ({type_name}, {cfg.reliability}, depth {cfg.qos_depth}); "
             f"{cfg.window_ms:g} ms windows, {cfg.num_bins} bins, publishing {self.resolve_topic_name('~/depth')}"
@@ -260,6 +263,14 @@ class DepthNode(Node):
         self.get_logger().info("~/reset: the recurrent state is reset before the next window")
         response.success, response.message = True, "state reset before the next window"
         return response
+
+    def _on_incompatible_qos(self, event: QoSRequestedIncompatibleQoSInfo) -> None:
+        policy = QoSPolicyKind(event.last_policy_kind).name
+        self.get_logger().warning(
+            f"a publisher on {self._topic} offers QoS incompatible with ours ({policy}): no events arrive from it; "
+            f"drivers publish best-effort, so try reliability:=best_effort",
+            throttle_duration_sec=5.0,
+        )
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         self._camera_info = msg

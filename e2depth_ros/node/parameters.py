@@ -144,6 +144,12 @@ class NodeConfig:
     def max_gap_ns(self) -> int:
         return round(self.reset_on_time_jump_s * 1e9)
 
+    @property
+    def valid_range_m(self) -> tuple[float, float]:
+        """Depth outside ``[lo, hi]`` m is published as NaN; 0 means the encoding's representable end."""
+        lo = self.min_range_m or self.max_depth * math.exp(-self.alpha)
+        return lo, self.max_range_m or self.max_depth
+
 
 def _coerce(spec: ParamSpec, value: object) -> bool | int | float | str:
     if isinstance(spec.default, float):
@@ -189,8 +195,7 @@ def _check_consistency(cfg: NodeConfig) -> None:
     if cfg.reset_on_time_jump_s * 1e3 <= cfg.window_ms:
         msg = f"parameter reset_on_time_jump_s = {cfg.reset_on_time_jump_s} must exceed window_ms = {cfg.window_ms} ms"
         raise ConfigError(msg)
-    lo = cfg.min_range_m or cfg.max_depth * math.exp(-cfg.alpha)
-    hi = cfg.max_range_m or cfg.max_depth
+    lo, hi = cfg.valid_range_m
     if lo >= hi:
         msg = f"parameters min_range_m = {cfg.min_range_m} and max_range_m = {cfg.max_range_m}: empty valid range"
         raise ConfigError(msg)

@@ -17,6 +17,7 @@ from pathlib import Path
 from e2depth_ros.errors import E2DepthError
 from e2depth_ros.evaluation.bag import DEFAULT_DEPTH_TOPIC, DEFAULT_EVENTS_TOPIC
 from e2depth_ros.evaluation.metrics import format_table
+from e2depth_ros.evaluation.runtime import torch_threads
 from e2depth_ros.replay.runner import SYNC_MODES, ReplayConfig, ReplayResult, replay_bag, save_predictions
 
 __all__ = ["build_parser", "main", "report"]
@@ -47,6 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-frames", type=int, default=0, help="stop after N scored frames (0 = whole bag)")
     p.add_argument("--precision", default="fp32", help="estimator precision path (see e2depth bench)")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
     p.add_argument("--output", type=Path, help="write the result as JSON here")
     p.add_argument("--save-predictions", type=Path, help="write matched predictions and GT to this .npz")
     p.add_argument("--quiet", action="store_true", help="no table on stdout")
@@ -83,7 +85,8 @@ def main(argv: list[str] | None = None) -> int:
             max_frames=args.max_frames,
             keep_predictions=args.save_predictions is not None,
         )
-        result = replay_bag(args.bag, estimator, config)
+        with torch_threads(args.threads):
+            result = replay_bag(args.bag, estimator, config)
     except E2DepthError as err:
         print(f"e2depth replay: error: {err}", file=sys.stderr)
         return 1

@@ -10,6 +10,7 @@ time of a packet (depth: its stamp), as in MVSEC.
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +37,7 @@ FRAME_ID = "davis_left_optical"
 _INTERFACES = Path(msg_adapters.__file__).resolve().parent / "interfaces"
 
 
-def make_typestore():  # noqa: ANN201 - rosbags Typestore
+def make_typestore():
     """ROS 2 Humble typestore plus dvs_msgs and event_camera_msgs from our interface packages."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
@@ -60,15 +61,15 @@ def packet_bounds(t_first: int, t_last: int, rng: np.random.Generator, rate_hz: 
     return bounds[: int(np.searchsorted(bounds, t_last, side="right")) + 1]
 
 
-def _stamp(store, t_ns: int):  # noqa: ANN202
+def _stamp(store, t_ns: int):
     return store.types["builtin_interfaces/msg/Time"](sec=int(t_ns // 10**9), nanosec=int(t_ns % 10**9))
 
 
-def _header(store, t_ns: int, frame_id: str):  # noqa: ANN202
+def _header(store, t_ns: int, frame_id: str):
     return store.types["std_msgs/msg/Header"](stamp=_stamp(store, t_ns), frame_id=frame_id)
 
 
-def _camera_info(store, t_ns: int, meta: dict, frame_id: str):  # noqa: ANN202
+def _camera_info(store, t_ns: int, meta: dict, frame_id: str):
     fx, fy, cx, cy = meta["fx"], meta["fy"], meta["cx"], meta["cy"]
     return store.types["sensor_msgs/msg/CameraInfo"](
         header=_header(store, t_ns, frame_id),
@@ -87,7 +88,7 @@ def _camera_info(store, t_ns: int, meta: dict, frame_id: str):  # noqa: ANN202
     )
 
 
-def _depth_image(store, t_ns: int, depth: np.ndarray, frame_id: str):  # noqa: ANN202
+def _depth_image(store, t_ns: int, depth: np.ndarray, frame_id: str):
     h, w = depth.shape
     return store.types["sensor_msgs/msg/Image"](
         header=_header(store, t_ns, frame_id),
@@ -144,7 +145,7 @@ def write_bag(
                 next_frame += 1
 
         seq = 0
-        for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
+        for lo, hi in itertools.pairwise(cuts):
             if hi <= lo:
                 continue
             batch = events.slice(int(lo), int(hi))

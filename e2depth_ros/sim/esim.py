@@ -92,7 +92,8 @@ class EventSimulator:
         t_ns = int(t_ns)
         dt = t_ns - self.t_prev
         if dt <= 0 or dt % self.config.resolution_ns:
-            msg = f"frames must advance by multiples of {self.config.resolution_ns} ns: {t_ns} ns after {self.t_prev} ns"
+            res = self.config.resolution_ns
+            msg = f"frames must advance by multiples of {res} ns: {t_ns} ns after {self.t_prev} ns"
             raise ValueError(msg)
         cur = log_frame.astype(np.float64).ravel()
         if self.config.leak_hz > 0:
@@ -114,7 +115,9 @@ class EventSimulator:
         idx, t, p = idx[order], t[order], p[order]
         return (idx % self.width).astype(np.uint16), (idx // self.width).astype(np.uint16), t, p
 
-    def _crossings(self, pix: np.ndarray, count: np.ndarray, pos: np.ndarray, thr: np.ndarray, cur: np.ndarray, dt: int):
+    def _crossings(
+        self, pix: np.ndarray, count: np.ndarray, pos: np.ndarray, thr: np.ndarray, cur: np.ndarray, dt: int
+    ):
         if pix.size == 0:
             return _EMPTY[2], _EMPTY[2], _EMPTY[3]
         sign = np.where(pos, 1.0, -1.0)

@@ -22,7 +22,7 @@ from e2depth_ros.sim.render import MAX_DEPTH_M, SKY, Renderer
 from e2depth_ros.sim.scene import Camera, Scene, SceneConfig, Trajectory, make_scene, make_trajectory
 from e2depth_ros.types import EventBatch
 
-__all__ = ["EPOCH_NS", "SequenceSpec", "SimulatedSequence", "simulate_sequence"]
+__all__ = ["EPOCH_NS", "SequenceSpec", "SimulatedSequence", "build_world", "image_motion", "simulate_sequence"]
 
 log = logging.getLogger(__name__)
 
@@ -146,8 +146,8 @@ def image_motion(
 
 
 def _plan(spec: SequenceSpec, scene: Scene, cam: Camera, traj: Trajectory, stamps_us: np.ndarray) -> list[np.ndarray]:
-    """Render times (ns offsets from t=0, on the 1 us event-time grid) per depth interval, adaptive so that the image motion of
-    ``motion_percentile`` % of the pixels stays within ``max_px_per_step`` per render step."""
+    """Render times (ns from t=0, on the 1 us event-time grid) per depth interval, adaptive so that
+    the image motion of ``motion_percentile`` % of the pixels stays within ``max_px_per_step``."""
     probe = Renderer(scene, cam.scaled(max(8.0 / cam.width, min(1.0, 48.0 / cam.width))))
     stamps_s = stamps_us * 1e-6
     plan = []
@@ -184,21 +184,25 @@ def _chunks(tasks: list[tuple[float, bool]], size: int) -> Iterator[list[tuple[f
         yield tasks[i : i + size]
 
 
-def simulate_sequence(
-    spec: SequenceSpec, workers: int = 1, progress: Callable[[int, int], None] | None = None
-) -> SimulatedSequence:
-    """Render and simulate one sequence; ``progress(done, total)`` is called after each rendered frame."""
+def build_world(spec: SequenceSpec) -> tuple[Scene, Camera, Trajectory, EventModelConfig, np.random.Generator]:
+    """Scene, camera, trajectory, event-model parameters and the event model's generator of a spec."""
     scene_rng, traj_rng, param_rng, event_rng = (
         np.random.default_rng(s) for s in np.random.SeedSequence([spec.seed, spec.index]).spawn(4)
     )
     length = spec.speed_range[1] * (spec.seconds + 1.0) + 40.0
     scene_cfg = spec.scene if spec.scene.length_m >= length else _with_length(spec.scene, length)
     scene = make_scene(scene_rng, scene_cfg)
-    traj = make_trajectory(
-        traj_rng, spec.seconds, spec.speed_range, spec.stops, scene.road_half_width, spec.rotations
-    )
+    traj = make_trajectory(traj_rng, spec.seconds, spec.speed_range, spec.stops, scene.road_half_width, spec.rotations)
     cam, ev_cfg = _draw_parameters(spec, param_rng, scene)
-    n_frames = int(math.floor(spec.seconds * spec.depth_rate_hz + 1e-9)) + 1
+    return scene, cam, traj, ev_cfg, event_rng
+
+
+def simulate_sequence(
+    spec: SequenceSpec, workers: int = 1, progress: Callable[[int, int], None] | None = None
+) -> SimulatedSequence:
+    """Render and simulate one sequence; ``progress(done, total)`` is called after each rendered frame."""
+    scene, cam, traj, ev_cfg, event_rng = build_world(spec)
+    n_frames = math.floor(spec.seconds * spec.depth_rate_hz + 1e-9) + 1
     stamps_us = np.rint(np.arange(n_frames) * 1e6 / spec.depth_rate_hz).astype(np.int64)
     plan = _plan(spec, scene, cam, traj, stamps_us)
     render_ns = np.concatenate([[0], *plan]) if plan else np.zeros(1, np.int64)
@@ -224,7 +228,7 @@ def simulate_sequence(
             depths.append(depth)
         if progress is not None:
             progress(i + 1, len(tasks))
-    cat = (lambda a, dt: np.concatenate(a) if a else np.empty(0, dt))  # noqa: E731
+    cat = lambda a, dt: np.concatenate(a) if a else np.empty(0, dt)  # noqa: E731
     events = EventBatch(
         cat(xs, np.uint16), cat(ys, np.uint16), cat(ts, np.int64), cat(ps, np.int8), cam.width, cam.height
     )

@@ -49,7 +49,7 @@ class Renderer:
         self.near = near_m
         c = self.cast_camera
         u, v = np.meshgrid(np.arange(c.width, dtype=float), np.arange(c.height, dtype=float))
-        self.rays = np.stack([(u - c.cx) / c.fx, (v - c.cy) / c.fy, np.ones_like(u)], axis=-1)
+        self.rays = np.stack([(u - c.cx) / c.fx, (v - c.cy) / c.fy, np.ones_like(u)], axis=-1).astype(np.float32)
         self._native = self if self.ss == 1 else Renderer(scene, camera)
 
     def _box_windows(self, bmin: np.ndarray, bmax: np.ndarray, pos: np.ndarray, rot: np.ndarray):
@@ -80,18 +80,18 @@ class Renderer:
 
     def cast(self, pos: np.ndarray, rot: np.ndarray, t_s: float) -> Hits:
         """First hits of every ray from ``pos`` with camera->world rotation ``rot`` at time ``t_s``."""
-        d = self.rays @ rot.T
+        d = self.rays @ rot.T.astype(np.float32)
         h, w = d.shape[:2]
         tbuf = np.full((h, w), np.inf, np.float32)
         obj = np.full((h, w), SKY, np.int32)
         axis = np.ones((h, w), np.int8)
         dy = d[..., 1]
         down = dy > 1e-9
-        tbuf[down] = (self.scene.ground_y - pos[1]) / dy[down]
+        tbuf[down] = np.float32(self.scene.ground_y - pos[1]) / dy[down]
         obj[down] = GROUND
         bmin, bmax = self.scene.boxes_at(t_s)
         if len(bmin):
-            inv = [(1.0 / np.where(np.abs(d[..., k]) < 1e-9, 1e-9, d[..., k])).astype(np.float32) for k in range(3)]
+            inv = [np.float32(1.0) / np.where(np.abs(d[..., k]) < 1e-9, np.float32(1e-9), d[..., k]) for k in range(3)]
             windows, zmin = self._box_windows(bmin, bmax, pos, rot)
             lo = (bmin - pos).astype(np.float32)
             hi = (bmax - pos).astype(np.float32)
@@ -133,10 +133,11 @@ class Renderer:
         sc = self.scene
         d = hits.dirs
         norm2 = (d * d).sum(-1)
-        img = sc.gain * sc.sky * (0.7 + 0.3 * np.clip(0.5 - 2.0 * d[..., 1] / np.sqrt(norm2), 0.0, 1.0))
+        sky = np.float32(sc.gain * sc.sky)
+        img = sky * (0.7 + 0.3 * np.clip(0.5 - 2.0 * d[..., 1] / np.sqrt(norm2), 0.0, 1.0))
         sel = hits.obj != SKY
         t = hits.t[sel]
-        dd = d[sel].astype(np.float32)
+        dd = d[sel]
         o = hits.obj[sel]
         ax = hits.axis[sel].astype(np.int64)
         p = pos.astype(np.float32) + t[:, None] * dd
@@ -153,8 +154,8 @@ class Renderer:
             u, v, box_mat = p[:, 0], p[:, 2], 0
         road = np.abs(p[:, 0]) < sc.road_half_width
         mat = np.where(ground, np.where(road, MATERIALS["asphalt"], MATERIALS["sidewalk"]), box_mat)
-        d_ax = np.take_along_axis(dd, ax[:, None], axis=1)[:, 0]
-        n2 = norm2[sel].astype(np.float32)
+        d_ax = np.where(ax == 0, dd[:, 0], np.where(ax == 1, dd[:, 1], dd[:, 2]))
+        n2 = norm2[sel]
         across = t * np.sqrt(n2) / np.float32(self.cast_camera.fx)
         footprint = across * np.sqrt(n2) / np.maximum(np.abs(d_ax), np.float32(0.02))
         albedo = sc.textures.sample(mat, u, v, footprint)
@@ -163,8 +164,8 @@ class Renderer:
         if len(sc.box_min):
             albedo = np.where(ground, albedo, albedo * sc.box_gain.astype(np.float32)[oi])
         lambert = np.maximum(0.0, -np.sign(d_ax) * sc.sun.astype(np.float32)[ax])
-        img[sel] = sc.gain * albedo * (sc.ambient + (1.0 - sc.ambient) * lambert)
-        img = img.astype(np.float32)
+        shade = np.float32(sc.ambient) + np.float32(1.0 - sc.ambient) * lambert
+        img[sel] = np.float32(sc.gain) * albedo * shade
         if self.ss > 1:
             c = self.camera
             img = img.reshape(c.height, self.ss, c.width, self.ss).mean(axis=(1, 3))

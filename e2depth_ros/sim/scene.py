@@ -114,7 +114,7 @@ class Scene:
         return self.box_min + off, self.box_max + off
 
 
-def _street_side(rng: np.random.Generator, side: int, x_front: float, length: float) -> list[tuple]:
+def _street_side(rng: np.random.Generator, side: int, x_front: float, length: float, ground_y: float) -> list[tuple]:
     """Buildings along one side: (min, max, material) with gaps backed by a second row."""
     out = []
     z = -30.0
@@ -126,13 +126,14 @@ def _street_side(rng: np.random.Generator, side: int, x_front: float, length: fl
         depth = rng.uniform(8.0, 20.0)
         near = x_front + setback
         xs = sorted((side * near, side * (near + depth)))
-        out.append(((xs[0], -height, z), (xs[1], 0.0, z + width), int(rng.choice(facades))))
+        out.append(((xs[0], ground_y - height, z), (xs[1], ground_y, z + width), int(rng.choice(facades))))
         z += width
         if rng.random() < 0.25:
             gap = rng.uniform(6.0, 15.0)
             back = near + depth + rng.uniform(5.0, 20.0)
             xs = sorted((side * back, side * (back + 15.0)))
-            out.append(((xs[0], -rng.uniform(8.0, 35.0), z - 5.0), (xs[1], 0.0, z + gap + 5.0), int(rng.choice(facades))))
+            top = ground_y - rng.uniform(8.0, 35.0)
+            out.append(((xs[0], top, z - 5.0), (xs[1], ground_y, z + gap + 5.0), int(rng.choice(facades))))
             z += gap
     return out
 
@@ -146,7 +147,7 @@ def make_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
     g = ground_y
     if config.buildings:
         for side in (-1, 1):
-            boxes += _street_side(rng, side, road + sidewalk, config.length_m)
+            boxes += _street_side(rng, side, road + sidewalk, config.length_m, ground_y)
     car = MATERIALS["car"]
     for side in (-1, 1):
         n = rng.poisson(config.parked_cars_per_100m * config.length_m / 100.0)

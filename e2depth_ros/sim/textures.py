@@ -134,7 +134,7 @@ class TextureBank:
     texels_per_m: np.ndarray
 
     def _bilinear(self, mat: np.ndarray, u: np.ndarray, v: np.ndarray, level: np.ndarray) -> np.ndarray:
-        size = self.size >> level
+        size = (self.size >> level).astype(np.int32)
         scale = np.exp2(-level).astype(np.float32)
         x = u * scale - 0.5
         y = v * scale - 0.5
@@ -143,15 +143,17 @@ class TextureBank:
         fx = x - x0
         fy = y - y0
         mask = size - 1
-        ix0 = x0.astype(np.int64) & mask
-        iy0 = y0.astype(np.int64) & mask
+        ix0 = x0.astype(np.int32) & mask
+        iy0 = y0.astype(np.int32) & mask
         ix1 = (ix0 + 1) & mask
-        row0 = self.offsets[mat, level] + iy0 * size
-        row1 = self.offsets[mat, level] + ((iy0 + 1) & mask) * size
+        row0 = self.offsets[mat, level].astype(np.int32) + iy0 * size
+        row1 = row0 + (((iy0 + 1) & mask) - iy0) * size
         f = self.flat
-        top = f[row0 + ix0] * (1 - fx) + f[row0 + ix1] * fx
-        bot = f[row1 + ix0] * (1 - fx) + f[row1 + ix1] * fx
-        return top * (1 - fy) + bot * fy
+        a, b = f.take(row0 + ix0), f.take(row0 + ix1)
+        c, d = f.take(row1 + ix0), f.take(row1 + ix1)
+        top = a + (b - a) * fx
+        bot = c + (d - c) * fx
+        return top + (bot - top) * fy
 
     def sample(self, mat: np.ndarray, u_m: np.ndarray, v_m: np.ndarray, footprint_m: np.ndarray) -> np.ndarray:
         """Trilinear albedo at surface coordinates (m) for a pixel footprint (m); all (K,)."""

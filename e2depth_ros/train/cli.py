@@ -21,6 +21,7 @@ import torch
 
 from e2depth_ros.errors import ConfigError, E2DepthError
 from e2depth_ros.evaluation.bag import DEFAULT_DEPTH_TOPIC, DEFAULT_EVENTS_TOPIC
+from e2depth_ros.evaluation.runtime import torch_threads
 from e2depth_ros.train.data import ClipDataset, FrameSequence, load_bag_sequence, load_shard_sequences
 from e2depth_ros.train.trainer import TrainConfig, Trainer
 
@@ -136,8 +137,6 @@ def _build_model(args: argparse.Namespace):
 
 def run(args: argparse.Namespace, argv: list[str]) -> dict:
     """Build everything from parsed arguments and train; returns the trainer's summary."""
-    if args.threads:
-        torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     topics = {"events_topic": args.events_topic, "depth_topic": args.depth_topic}
     train_seqs = load_sources(args.data, "train", num_bins=args.num_bins, **topics)
@@ -216,7 +215,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", stream=sys.stderr)
     try:
-        summary = run(args, argv)
+        with torch_threads(args.threads):
+            summary = run(args, argv)
     except (E2DepthError, FloatingPointError) as err:
         print(f"e2depth train: error: {err}", file=sys.stderr)
         return 1

@@ -7,17 +7,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from e2depth_ros.demo import find_shipped_model, main
+from e2depth_ros.evaluation.runtime import torch_threads
 
 
 @pytest.fixture(autouse=True)
 def one_torch_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+    with torch_threads(1):
+        yield
 
 
 def _run(tmp_path: Path, *extra: str) -> int:

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from e2depth_ros.events import voxel_grid
 from e2depth_ros.events.voxel_grid import VoxelGridBuilder, events_to_voxel_grid, normalize_voxel_grid
 from e2depth_ros.types import EventBatch, Window
 
@@ -26,8 +27,15 @@ def close(got: np.ndarray, ref: np.ndarray, key: str) -> None:
     assert np.array_equal(got != 0, ref != 0), f"{key}: zero pattern differs"
 
 
+@pytest.fixture(params=["flat", "per_bin"])
+def accumulation(request, monkeypatch):
+    """Run each test through both accumulation paths (chosen by input size in production)."""
+    monkeypatch.setattr(voxel_grid, "SMALL_INPUT_RATIO", 0 if request.param == "flat" else 10**9)
+    return request.param
+
+
 @pytest.mark.parametrize("k", range(MANIFEST["steps"]))
-def test_raw_and_normalised_grids_match_official(k):
+def test_raw_and_normalised_grids_match_official(k, accumulation):
     ev = np.load(FIXTURE / f"events_{k:02d}.npy")
     t, x, y, p = ev[:, 0], ev[:, 1], ev[:, 2], ev[:, 3]
     grid, dropped = events_to_voxel_grid(x, y, t, p, BINS, W, H)
@@ -37,7 +45,7 @@ def test_raw_and_normalised_grids_match_official(k):
 
 
 @pytest.mark.parametrize("k", range(MANIFEST["steps"]))
-def test_builder_on_int_ns_window_matches_official(k):
+def test_builder_on_int_ns_window_matches_official(k, accumulation):
     """The pipeline path: int64 ns, int8 ±1, uint16 coordinates, through a Window and the builder."""
     ev = np.load(FIXTURE / f"events_{k:02d}.npy")
     t_ns = np.round(ev[:, 0] * 1e9).astype(np.int64)

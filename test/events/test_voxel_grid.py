@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from e2depth_ros.errors import ConfigError
+from e2depth_ros.events import voxel_grid
 from e2depth_ros.events.voxel_grid import VoxelGridBuilder, events_to_voxel_grid, normalize_voxel_grid
 from e2depth_ros.types import EventBatch, Window
 
@@ -39,9 +40,16 @@ def random_events(n, seed, width=13, height=7, sort=True):
     )
 
 
+@pytest.fixture(params=["flat", "per_bin"])
+def accumulation(request, monkeypatch):
+    """Both accumulation paths (production picks one by input size)."""
+    monkeypatch.setattr(voxel_grid, "SMALL_INPUT_RATIO", 0 if request.param == "flat" else 10**9)
+    return request.param
+
+
 @pytest.mark.parametrize("bins", [1, 2, 5, 9])
 @pytest.mark.parametrize("n", [1, 2, 300])
-def test_matches_slow_reference(bins, n):
+def test_matches_slow_reference(bins, n, accumulation):
     x, y, t, p = random_events(n, seed=bins * 100 + n)
     grid, dropped = events_to_voxel_grid(x, y, t, p, bins, 13, 7)
     assert grid.shape == (bins, 7, 13) and grid.dtype == np.float32 and dropped == 0
@@ -54,7 +62,7 @@ def test_unsorted_input_uses_first_and_last_event_like_official():
     np.testing.assert_allclose(grid, slow_voxels(x, y, t, p, 5, 13, 7), atol=1e-5)
 
 
-def test_window_time_normalisation():
+def test_window_time_normalisation(accumulation):
     x, y, t, p = random_events(300, seed=6)
     t_range = (int(t[0]) - 7_000_000, int(t[0]) + 50_000_000)
     grid, _ = events_to_voxel_grid(x, y, t, p, 5, 13, 7, t_range=t_range)
@@ -75,7 +83,7 @@ def test_seconds_and_nanoseconds_agree_and_polarity_conventions():
     np.testing.assert_allclose(grid_s, grid_ns, atol=1e-5)
 
 
-def test_out_of_bounds_are_dropped_and_counted_not_wrapped():
+def test_out_of_bounds_are_dropped_and_counted_not_wrapped(accumulation):
     x, y, t, p = random_events(100, seed=8)
     x = x.astype(np.int64)
     y = y.astype(np.int64)

@@ -16,7 +16,7 @@ from e2depth_ros.model.backends import BACKENDS
 
 FIXTURE = Path(__file__).resolve().parents[1] / "data" / "official_fixture"
 SMALL = ModelConfig(base_num_channels=4)
-FAST_CPU = [p for p in BACKENDS if p not in ("fp32", "fp16")]
+FAST_EAGER_CPU = [p for p in BACKENDS if p not in ("fp32", "fp16") and "compile" not in p]
 
 
 def _net(seed: int = 0, config: ModelConfig = SMALL) -> E2DepthNet:
@@ -175,7 +175,7 @@ def test_bad_precision_and_device():
             DepthEstimator(_net(), precision="fp16")
 
 
-@pytest.mark.parametrize("precision", FAST_CPU)
+@pytest.mark.parametrize("precision", FAST_EAGER_CPU)
 def test_fast_cpu_paths_stay_close_to_fp32(precision):
     net = _net(8, ModelConfig(base_num_channels=8))
     voxels = _voxels(4, 40, 56, seed=8)

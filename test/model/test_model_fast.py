@@ -1,4 +1,4 @@
-"""The inference rewrite behind the fast paths computes the same function as the reference network."""
+"""The inference twin behind the compiled fast path computes the same function as the reference network."""
 
 from __future__ import annotations
 
@@ -6,35 +6,7 @@ import pytest
 import torch
 
 from e2depth_ros.model import E2DepthNet, ModelConfig
-from e2depth_ros.model.fast import FastE2DepthNet, PolyphaseUpsampleConv
-from e2depth_ros.model.layers import UpsampleConvLayer
-
-
-@pytest.mark.parametrize(("h", "w"), [(2, 2), (2, 3), (5, 7), (9, 4), (1, 6)])
-def test_polyphase_decoder_equals_upsample_then_conv(h, w):
-    torch.manual_seed(h * 10 + w)
-    layer = UpsampleConvLayer(6, 3, kernel_size=5, padding=2).double()
-    poly = PolyphaseUpsampleConv(layer).double()
-    x = torch.randn(2, 6, h, w, dtype=torch.float64)
-    with torch.no_grad():
-        ref = layer(x)
-        out = poly(x)
-    assert out.shape == ref.shape == (2, 3, 2 * h, 2 * w)
-    # fp32-stored folded weights: equal up to float32 rounding of the weights.
-    torch.testing.assert_close(out, ref, rtol=0, atol=1e-6)
-
-
-def test_polyphase_decoder_rejects_other_layers():
-    with pytest.raises(ValueError, match="k5/p2"):
-        PolyphaseUpsampleConv(UpsampleConvLayer(4, 2, kernel_size=3, padding=1))
-
-
-def test_polyphase_keeps_channels_last():
-    layer = UpsampleConvLayer(8, 4, kernel_size=5, padding=2)
-    poly = PolyphaseUpsampleConv(layer).to(memory_format=torch.channels_last)
-    x = torch.randn(1, 8, 6, 10).contiguous(memory_format=torch.channels_last)
-    with torch.no_grad():
-        assert poly(x).is_contiguous(memory_format=torch.channels_last)
+from e2depth_ros.model.fast import FastE2DepthNet
 
 
 @pytest.mark.parametrize(
@@ -43,7 +15,6 @@ def test_polyphase_keeps_channels_last():
         ModelConfig(base_num_channels=4),
         ModelConfig(base_num_channels=4, recurrent_block_type="convgru"),
         ModelConfig(base_num_channels=4, skip_type="concat", num_encoders=2),
-        ModelConfig(base_num_channels=4, norm="BN", use_upsample_conv=False),
     ],
 )
 def test_fast_network_equals_reference_over_a_sequence(config):
@@ -57,3 +28,27 @@ def test_fast_network_equals_reference_over_a_sequence(config):
             ref, ref_states = net(x, ref_states)
             out, fast_states = fast(x, fast_states)
             torch.testing.assert_close(out, ref, rtol=0, atol=1e-5)
+
+
+def test_cell_state_stays_fp32_with_bf16_weights():
+    torch.manual_seed(1)
+    fast = FastE2DepthNet(E2DepthNet(ModelConfig(base_num_channels=4))).eval().cast(torch.bfloat16)
+    with torch.no_grad():
+        out, states = fast(torch.randn(1, 5, 16, 16).bfloat16(), None)
+        out, states = fast(torch.randn(1, 5, 16, 16).bfloat16(), states)
+    assert out.dtype == torch.float32
+    assert [(h.dtype, c.dtype) for h, c in states] == [(torch.bfloat16, torch.float32)] * 3
+
+
+def test_cast_keeps_the_prediction_in_fp32():
+    torch.manual_seed(2)
+    net = E2DepthNet(ModelConfig(base_num_channels=4)).eval()
+    fast = FastE2DepthNet(net).eval().cast(torch.bfloat16)
+    assert fast.unetrecurrent.head.conv2d.weight.dtype == torch.bfloat16
+    assert fast.unetrecurrent.pred.layer.conv2d.weight.dtype == torch.float32
+    x = torch.randn(1, 5, 16, 24)
+    with torch.no_grad():
+        out, _ = fast(x.bfloat16().contiguous(memory_format=torch.channels_last), None)
+        ref, _ = net(x, None)
+    assert out.dtype == torch.float32
+    assert (out - ref).abs().max() < 0.02

@@ -93,3 +93,13 @@ def test_ros1_roundtrip_matches_rosbags(batch_of, same_events, n):
     assert [e.ts.sec * 10**9 + e.ts.nanosec for e in msg.events] == batch.t.tolist()
     assert msg.header.seq == 9
     assert store.serialize_ros1(msg, ma.DVS_EVENT_ARRAY) == raw
+
+
+def test_chunked_decoding_matches(batch_of, same_events, monkeypatch):
+    """Large messages are read in chunks of events; the chunk edges must not show."""
+    from msg_adapters import dvs
+
+    batch = batch_of(50, seed=12, us_resolution=False)
+    raw = ma.encode_event_array(batch)
+    monkeypatch.setattr(dvs, "CHUNK_EVENTS", 3)
+    same_events(ma.decode(ma.DVS_EVENT_ARRAY, raw), batch)

@@ -175,9 +175,17 @@ def as_tuples(batch: EventBatch) -> list[tuple]:
     return list(zip(batch.x.tolist(), batch.y.tolist(), batch.t.tolist(), ((batch.p + 1) // 2).tolist(), strict=True))
 
 
+@pytest.fixture(params=["default", "numpy"])
+def scan_backend(request, monkeypatch):
+    """The token scan runs on torch when installed; also check the numpy fallback."""
+    if request.param == "numpy":
+        monkeypatch.setattr(tokens, "_torch_cumsum", lambda: None)
+    return request.param
+
+
 @pytest.mark.parametrize("chunk", [None, 7, 64])
 @pytest.mark.parametrize("seed", range(6))
-def test_evt3_vectorised_matches_reference(seed, chunk, monkeypatch, packet_of):
+def test_evt3_vectorised_matches_reference(seed, chunk, monkeypatch, packet_of, scan_backend):
     if chunk:  # large packets are decoded in chunks of words with state carried between them
         monkeypatch.setattr(tokens, "CHUNK_WORDS", chunk)
     rng = np.random.default_rng(seed)
@@ -199,7 +207,7 @@ def test_evt3_vectorised_matches_reference(seed, chunk, monkeypatch, packet_of):
 
 @pytest.mark.parametrize("chunk", [None, 7, 64])
 @pytest.mark.parametrize("seed", range(6))
-def test_libcaer_cmp_vectorised_matches_reference(seed, chunk, monkeypatch, packet_of):
+def test_libcaer_cmp_vectorised_matches_reference(seed, chunk, monkeypatch, packet_of, scan_backend):
     if chunk:
         monkeypatch.setattr(tokens, "CHUNK_WORDS", chunk)
     rng = np.random.default_rng(100 + seed)

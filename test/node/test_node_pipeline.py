@@ -170,3 +170,14 @@ def test_bad_construction_raises_config_error(make_pipeline):
         make_pipeline(width=10)
     with pytest.raises(ConfigError, match="ingest_batch"):
         make_pipeline(events_type=None).ingest(b"\x00\x01\x00\x00")
+
+
+def test_reset_of_a_dropped_newest_window_skips_the_older_queued_ones(make_pipeline, scene):
+    """drop_newest: a marked window is dropped while older windows still wait; only later windows reset."""
+    pipeline = make_pipeline(max_gap_ns=2_000 * MS)
+    older = [w for raw in _messages(scene, T0 + 1_000 * MS, 200) for w in pipeline.ingest(raw)]
+    newer = [w for raw in _messages(scene, T0, 200) for w in pipeline.ingest(raw)]
+    assert [w.discontinuity for w in newer] == [False, True, False, False]
+    pipeline.drop(newer[1])
+    resets = [pipeline.infer(w).extras["reset"] for w in [*older, newer[0], newer[2], newer[3]]]
+    assert resets == [None, None, None, None, "time_backwards", None]

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from e2depth_ros.depth_encoding import DepthEncoding
 from e2depth_ros.model import DepthEstimator, load_checkpoint
@@ -27,6 +28,7 @@ from msg_adapters import DVS_EVENT_ARRAY, EVENT_PACKET, encode_event_array, enco
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 HARNESS = Path(__file__).with_name("node_harness.py")
+OFFICIAL_CHECKPOINT = Path(__file__).resolve().parents[1] / "data" / "official_fixture" / "official_full.pth.tar"
 NODE = [sys.executable, "-m", "e2depth_ros.node.depth_node"]
 MS = 1_000_000
 T0 = 1_000_000_000
@@ -127,6 +129,8 @@ def test_event_array_node_streams_metric_depth_and_survives_bad_input(
     _, after_reset = _dvs(scene, T0 + 300 * MS, 300, seed=4)
     burst_batch = scene.moving_bar(T0 + 600 * MS, 3000 * MS, seed=5)
     burst = [encode_event_array(burst_batch)]
+    small = scene.moving_bar(T0 + 3600 * MS, 300 * MS, width=40, height=32, seed=6)
+    resized = [encode_event_array(b) for b in scene.split(small, T0 + 3600 * MS, MSG_NS)]
 
     ns = unique_topic("dvs").rsplit("/", 1)[0]
     node = _start_node(
@@ -154,6 +158,7 @@ def test_event_array_node_streams_metric_depth_and_survives_bad_input(
             {"name": "loop", "messages": loop, "period_s": 0.01},
             {"name": "reset", "messages": after_reset, "period_s": 0.01, "reset_before": True},
             {"name": "burst", "messages": burst},
+            {"name": "resize", "messages": resized, "period_s": 0.01},
         ],
     }
     phases = _run_harness(ros_spawn, tmp_path, plan)
@@ -214,10 +219,18 @@ def test_event_array_node_streams_metric_depth_and_survives_bad_input(
     assert _stamps(b)[-1] == T0 + 3550 * MS
     assert b["stats"]["max_rss_mb"] - phases["stream"]["stats"]["max_rss_mb"] < 100
 
+    # sensor size change: the pending 64 x 48 window closes, the state resets, the output follows the sensor
+    z = phases["resize"]
+    assert _stamps(z) == [T0 + 3600 * MS, *_window_stamps(T0 + 3650 * MS, 5)]
+    assert [(d["width"], d["height"]) for d in z["depth"]] == [(64, 48)] + [(40, 32)] * 5
+    _check_images({"depth": z["depth"][1:]}, 40, 32, "davis_left")
+    assert z["stats"]["resets_by_reason"]["sensor_size"] == 1
+
     log = node.output()
     assert "recurrent state reset before window" in log and "event-time gap of 8.500 s" in log
     assert "event time went back" in log and "inference is behind real time" in log
     assert "malformed event message" in log and "Traceback" not in log
+    assert "sensor size changed from (64, 48) to (40, 32)" in log and "camera_info is 64x48" in log
     node.proc.send_signal(signal.SIGTERM)
     assert node.wait(20) == 0, node.output()
 
@@ -233,9 +246,9 @@ def _no_event_mask(batch: EventBatch, stamp_ns: int) -> np.ndarray:
 
 
 def test_event_packet_node_auto_detects_and_decodes_several_encodings(
-    ros_spawn, unique_topic, tmp_path, scene, tiny_checkpoint, write_calibration
+    ros_spawn, unique_topic, tmp_path, scene, write_calibration
 ):
-    ckpt = tiny_checkpoint
+    ckpt = OFFICIAL_CHECKPOINT  # the official training-checkpoint layout loads in the node too
     calib = write_calibration(tmp_path / "tiny.yaml", 64, 48)
     batch = scene.moving_bar(T0, 1300 * MS)
     parts = scene.split(batch, T0, MSG_NS)
@@ -311,6 +324,29 @@ def test_event_packet_node_auto_detects_and_decodes_several_encodings(
     assert node.stop() == 0  # SIGINT
 
 
+BEST_EFFORT_PUBLISHER = """
+import sys, time, rclpy
+from dvs_msgs.msg import EventArray
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+rclpy.init()
+node = rclpy.create_node("best_effort_driver")
+pub = node.create_publisher(EventArray, sys.argv[1], QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+end = time.monotonic() + 30
+while time.monotonic() < end:
+    pub.publish(EventArray())
+    time.sleep(0.05)
+"""
+
+
+def test_incompatible_publisher_qos_is_reported(ros_spawn, unique_topic, tiny_checkpoint):
+    ns = unique_topic("qos").rsplit("/", 1)[0]
+    node = _start_node(ros_spawn, ns, tiny_checkpoint, f"events_type:={DVS_EVENT_ARRAY}", "reliability:=reliable")
+    ros_spawn([sys.executable, "-c", BEST_EFFORT_PUBLISHER, f"{ns}/events"])
+    line = node.wait_for("offers QoS incompatible", timeout=30)
+    assert "RELIABILITY" in line and "reliability:=best_effort" in line
+    assert node.stop() == 0
+
+
 # ---- startup failures --------------------------------------------------------------------------
 
 
@@ -325,6 +361,8 @@ def test_bad_startup_exits_with_one_clear_line(ros_spawn, tmp_path, tiny_checkpo
         (f"checkpoint:={corrupt}",): r"corrupt\.pth\.tar",
         (f"checkpoint:={ckpt}", "num_bins:=3"): "num_bins = 3 does not match the checkpoint's 5",
     }
+    if not torch.cuda.is_available():
+        cases[(f"checkpoint:={ckpt}", "device:=cuda")] = "device 'cuda' requested but CUDA is not available"
     procs = {params: ros_spawn([*NODE, "--ros-args", *[x for p in params for x in ("-p", p)]]) for params in cases}
     for params, pattern in cases.items():
         proc = procs[params]

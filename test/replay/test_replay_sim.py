@@ -10,14 +10,13 @@ import pytest
 import torch
 
 from e2depth_ros.evaluation.bag import GroundTruthBag
+from e2depth_ros.evaluation.runtime import torch_threads
 
 
 @pytest.fixture(autouse=True, scope="module")
 def one_torch_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+    with torch_threads(1):
+        yield
 
 
 @pytest.fixture(scope="module")

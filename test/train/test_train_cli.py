@@ -6,8 +6,8 @@ import json
 from pathlib import Path
 
 import pytest
-import torch
 
+from e2depth_ros.evaluation.runtime import torch_threads
 from e2depth_ros.model import load_checkpoint
 
 FIXTURE_CKPT = Path(__file__).resolve().parents[1] / "data" / "official_fixture" / "official_full.pth.tar"
@@ -15,11 +15,8 @@ FIXTURE_CKPT = Path(__file__).resolve().parents[1] / "data" / "official_fixture"
 
 @pytest.fixture(autouse=True, scope="module")
 def one_torch_thread():
-    """Two shared cores: one thread avoids oversubscription stalls."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+    with torch_threads(1):
+        yield
 
 
 @pytest.fixture(scope="module")

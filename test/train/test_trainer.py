@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from e2depth_ros.errors import ConfigError
+from e2depth_ros.evaluation.runtime import torch_threads
 from e2depth_ros.model import E2DepthNet, ModelConfig, load_checkpoint
 from e2depth_ros.train.data import ClipDataset, FrameSequence, sequence_from_events, voxelize_frames
 from e2depth_ros.train.trainer import TrainConfig, Trainer
@@ -33,11 +34,8 @@ def moving_edge_events(rng: np.random.Generator, frames: int = F) -> tuple[Event
 
 @pytest.fixture(autouse=True, scope="module")
 def one_torch_thread():
-    """Two shared cores: one thread avoids oversubscription stalls (tens of times slower)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+    with torch_threads(1):
+        yield
 
 
 @pytest.fixture(scope="module")

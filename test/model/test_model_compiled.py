@@ -1,0 +1,60 @@
+"""The torch.compile fast path (slow: one inductor compilation of a small network)."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+import torch
+
+from e2depth_ros.model import DepthEstimator, E2DepthNet, ModelConfig, backends
+
+# A shallow network keeps the (cold) compilation short; the code path is the full one.
+SHALLOW = ModelConfig(base_num_channels=4, num_encoders=2, num_residual_blocks=1)
+
+
+def _voxels(n: int, h: int, w: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    grid = rng.standard_normal((n, 5, h, w)).astype(np.float32)
+    grid[rng.random(grid.shape) < 0.7] = 0.0
+    return grid
+
+
+@pytest.mark.slow
+def test_compiled_path_stays_close_to_fp32_and_resets(tmp_path, monkeypatch):
+    monkeypatch.setenv("E2DEPTH_CACHE_DIR", str(tmp_path))
+    torch.manual_seed(0)
+    net = E2DepthNet(SHALLOW).eval()
+    ref = DepthEstimator(net, precision="fp32")
+    fast = DepthEstimator(net, precision="bf16-compile")
+    fast.warmup(30, 44)
+    voxels = _voxels(4, 30, 44, seed=1)
+    outputs = []
+    for voxel in voxels:
+        ref_log, ref_m = ref.step(voxel)
+        fast_log, fast_m = fast.step(voxel)
+        outputs.append(fast_log)
+        assert np.abs(fast_log - ref_log).max() < 0.02
+        assert np.median(np.abs(fast_m - ref_m) / ref_m) < 0.01
+    fast.reset()
+    np.testing.assert_array_equal(fast.step(voxels[0])[0], outputs[0])
+
+
+def test_compile_failure_falls_back_to_eager_with_a_warning(monkeypatch, caplog):
+    def broken_compile(model, **kwargs):
+        def run(*args):
+            raise RuntimeError("no C++ compiler")
+
+        return run
+
+    monkeypatch.setattr(backends.torch, "compile", broken_compile)
+    torch.manual_seed(1)
+    net = E2DepthNet(SHALLOW).eval()
+    voxel = _voxels(1, 16, 24, seed=2)[0]
+    with caplog.at_level(logging.WARNING, logger="e2depth_ros.model.backends"):
+        fast = DepthEstimator(net, precision="bf16-compile")
+        log_depth, _ = fast.step(voxel)
+    assert "torch.compile failed (RuntimeError: no C++ compiler)" in caplog.text
+    eager, _ = DepthEstimator(net, precision="bf16").step(voxel)
+    np.testing.assert_array_equal(log_depth, eager)

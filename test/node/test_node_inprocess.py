@@ -1,0 +1,75 @@
+"""DepthNode constructed in this process: run-time parameter changes, ~/reset before any stream, stats."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from std_srvs.srv import Trigger
+
+from e2depth_ros.errors import CheckpointError
+from e2depth_ros.node.depth_node import DepthNode
+
+
+@pytest.fixture
+def make_node(tmp_path):
+    contexts: list[Context] = []
+    nodes: list[DepthNode] = []
+    ns = f"/e2d_inproc_{os.getpid()}"
+
+    def make(*params: str) -> tuple[DepthNode, Context]:
+        context = Context()
+        args = ["depth_node", "--ros-args", "-r", f"__ns:={ns}"]
+        for p in params:
+            args += ["-p", p]
+        rclpy.init(args=args, context=context, domain_id=1 + (os.getpid() * 13) % 101)
+        contexts.append(context)
+        node = DepthNode(context=context)
+        nodes.append(node)
+        return node, context
+
+    yield make
+    for node in nodes:
+        node.close()
+    for context in contexts:
+        rclpy.try_shutdown(context=context)
+
+
+def test_publish_color_can_change_at_run_time_and_the_rest_is_read_only(make_node, tiny_checkpoint):
+    node, _ = make_node(f"checkpoint:={tiny_checkpoint}", "events_type:=auto")
+    assert node.set_parameters([Parameter("publish_color", value=False)])[0].successful
+    assert node.get_parameter("publish_color").value is False
+    result = node.set_parameters([Parameter("window_ms", value=20.0)])[0]
+    assert not result.successful and "read-only" in result.reason
+    assert node.get_parameter("window_ms").value == 50.0
+
+
+def test_reset_before_any_stream_says_so_and_stats_are_empty(make_node, tiny_checkpoint):
+    node, context = make_node(f"checkpoint:={tiny_checkpoint}", "events_type:=auto")
+    client_node = rclpy.create_node("reset_client", context=context)
+    client = client_node.create_client(Trigger, node.resolve_service_name("~/reset"))
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    executor.add_node(client_node)
+    assert client.wait_for_service(timeout_sec=10.0)
+    future = client.call_async(Trigger.Request())
+    executor.spin_until_future_complete(future, timeout_sec=10.0)
+    assert future.result().success is False and "no event stream" in future.result().message
+    stats = node.stats()
+    assert stats["events_type"] == "" and stats["published"] == 0 and stats["backlog"] == 0
+    executor.shutdown()
+    client_node.destroy_node()
+
+
+def test_random_weights_need_an_explicit_opt_in(make_node, tmp_path, monkeypatch):
+    from e2depth_ros.node import depth_node
+
+    monkeypatch.setattr(depth_node, "_shipped_checkpoint", lambda: None)  # as if models/ were empty
+    with pytest.raises(CheckpointError, match="allow_random_weights:=true"):
+        make_node()
+    node, _ = make_node("allow_random_weights:=true", "width:=16", "height:=16")
+    assert node.stats()["published"] == 0
