@@ -20,6 +20,7 @@ __all__ = [
     "CDR_BE",
     "CDR_LE",
     "ENCAPSULATION_SIZE",
+    "NS_PER_S",
     "CdrReader",
     "CdrWriter",
     "as_buffer",

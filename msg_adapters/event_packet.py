@@ -31,6 +31,7 @@ __all__ = [
     "Packet",
     "encode_event_packet",
     "read_packet",
+    "write_packet",
 ]
 
 TYPE_NAME = "event_camera_msgs/msg/EventPacket"
@@ -119,14 +120,30 @@ def encode_event_packet(
     if stamp_ns is None:
         stamp_ns = first
     payload = ENCODERS[encoding](batch.x, batch.y, batch.t, batch.p, time_base, big_endian)
+    frame_id = batch.frame_id if frame_id is None else frame_id
+    return write_packet(payload, encoding, batch.width, batch.height, frame_id, stamp_ns, seq, time_base, big_endian)
+
+
+def write_packet(
+    payload: bytes,
+    encoding: str,
+    width: int,
+    height: int,
+    frame_id: str = "",
+    stamp_ns: int = 0,
+    seq: int = 0,
+    time_base: int = 0,
+    is_bigendian: bool = False,
+) -> bytes:
+    """A little-endian CDR EventPacket around an already encoded ``payload`` (any bytes, for tests too)."""
     writer = CdrWriter()
-    writer.header(stamp_ns, batch.frame_id if frame_id is None else frame_id)
-    writer.u32(batch.height)
-    writer.u32(batch.width)
+    writer.header(stamp_ns, frame_id)
+    writer.u32(height)
+    writer.u32(width)
     writer.u64(seq)
     writer.u64(time_base)
     writer.string(encoding)
-    writer.u8(1 if big_endian else 0)
+    writer.u8(1 if is_bigendian else 0)
     writer.u32(len(payload))
     writer.raw(payload)
     return writer.getvalue()

@@ -17,7 +17,10 @@ import numpy as np
 from e2depth_ros.errors import DecodeError
 from msg_adapters.payload import PayloadDecoderBase
 from msg_adapters.tokens import (
+    as_event_columns,
+    as_words,
     changed,
+    codes,
     counts_at,
     emit_order,
     in_chunks,
@@ -25,7 +28,6 @@ from msg_adapters.tokens import (
     last_or,
     last_value,
     lookup,
-    split_tokens,
     vector_events,
 )
 
@@ -87,12 +89,13 @@ class Evt3Decoder(PayloadDecoderBase):
         The whole packet is validated before any state changes, so a DecodeError leaves the stream state intact.
         """
         del time_base
-        code, val = split_tokens(payload, big_endian, ENCODING)
+        words = as_words(payload, big_endian, ENCODING)
+        code = codes(words)
         n = int(code.shape[0])
         start = 0 if self.has_valid_time else self._find_valid_time(code)
         found = start >= 0
         start = start if found else n
-        bad = _UNKNOWN[code[start:]]
+        bad = np.take(_UNKNOWN, code[start:])
         if bad.any():
             i = start + int(np.argmax(bad))
             msg = f"{ENCODING}: unsupported code {int(code[i])} at word {i} of {n}"
@@ -103,11 +106,12 @@ class Evt3Decoder(PayloadDecoderBase):
             head = code[:start]
             head[(head != TIME_HIGH) & (head != TIME_LOW)] = CONTINUED_4
         self.has_valid_time = found
-        x, y, t_us, p = in_chunks(code, val, self._decode_words)
-        return x, y, t_us * NS_PER_US, (p.astype(np.int8) << 1) - 1
+        x, y, t, p = in_chunks(words, self._decode_words, code)
+        t *= NS_PER_US
+        return x, y, t, p
 
     def _decode_words(self, code: np.ndarray, val: np.ndarray) -> tuple[np.ndarray, ...]:
-        """(x, y, t µs, p 0/1) of a run of words (words before the first valid time already neutralised)."""
+        """(x u16, y u16, t µs, p ±1) of a run of words (words before the first valid time already neutralised)."""
         n = int(code.shape[0])
         highs = self._high_times(np.compress(code == TIME_HIGH, val))
         lows = np.compress(code == TIME_LOW, val)
@@ -131,13 +135,13 @@ class Evt3Decoder(PayloadDecoderBase):
             token = np.empty(slot_s.size + slot_v.size, np.intp)
             x = np.empty(token.size, np.int64)
             p = np.empty(token.size, np.int64)
-            words = val[single]
+            words = np.take(val, single)
             token[slot_s], token[slot_v] = single, vpos[row]
             x[slot_s], x[slot_v] = words & COORD_MASK, base[row] + bit
             p[slot_s], p[slot_v] = words >> POLARITY_BIT, vpol[row]
             self.base_x = (last_or(ref, self.base_x) + int(cadv[-1])) & 0xFFFF
         else:
-            words = val[single]
+            words = np.take(val, single)
             token, x, p = single, words & COORD_MASK, words >> POLARITY_BIT
             self.base_x = last_or(bases & COORD_MASK, self.base_x)
         self.polarity = last_or(bases >> POLARITY_BIT, self.polarity)
@@ -147,7 +151,7 @@ class Evt3Decoder(PayloadDecoderBase):
         t_us = lookup(n_high, highs, self.time_high) | lookup(n_low, lows, self.time_low)
         self.y, self.time_low = last_or(ys, self.y), last_or(lows, self.time_low)
         self.time_high = last_or(highs, self.time_high)
-        return x, y, t_us, p
+        return as_event_columns(x, y, t_us, p)
 
     def _find_valid_time(self, code: np.ndarray) -> int:
         """Index after the first TIME_LOW preceded by a TIME_HIGH, or -1 if none (upstream findValidTime)."""

@@ -14,6 +14,8 @@ import numpy as np
 
 from msg_adapters.payload import PayloadDecoderBase
 from msg_adapters.tokens import (
+    as_event_columns,
+    as_words,
     changed,
     counts_at,
     emit_order,
@@ -23,7 +25,6 @@ from msg_adapters.tokens import (
     last_value,
     lookup,
     running_count,
-    split_tokens,
     vector_events,
 )
 
@@ -57,15 +58,15 @@ class LibcaerCmpDecoder(PayloadDecoderBase):
         self, payload: np.ndarray, time_base: int, big_endian: bool
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(x, y, t ns, p ±1) of one packet's payload (uint8 bytes)."""
-        code, val = split_tokens(payload, big_endian, ENCODING)
+        words = as_words(payload, big_endian, ENCODING)
         self._high = self._low = 0
-        x, y, t_us, p = in_chunks(code, val, self._decode_words)
-        t = t_us * NS_PER_US
+        x, y, t, p = in_chunks(words, self._decode_words)
+        t *= NS_PER_US
         t += int(time_base)
-        return x, y, t, (p.astype(np.int8) << 1) - 1
+        return x, y, t, p
 
     def _decode_words(self, code: np.ndarray, val: np.ndarray) -> tuple[np.ndarray, ...]:
-        """(x, y, t µs offset, p 0/1) of a run of words, updating the decoder state."""
+        """(x u16, y u16, t µs offset, p ±1) of a run of words, updating the decoder state."""
         n = int(code.shape[0])
         single = np.flatnonzero(code == ADDR_Y)
         is_base = code == VECT_BASE_Y
@@ -83,13 +84,13 @@ class LibcaerCmpDecoder(PayloadDecoderBase):
             token = np.empty(slot_s.size + slot_v.size, np.intp)
             y = np.empty(token.size, np.int64)
             p = np.empty(token.size, np.int64)
-            words = val[single]
+            words = np.take(val, single)
             token[slot_s], token[slot_v] = single, vpos[row]
             y[slot_s], y[slot_v] = words & COORD_MASK, base[row] + bit
             p[slot_s], p[slot_v] = words >> POLARITY_BIT, vpol[row]
             self.base_y = (last_or(ref, self.base_y) + VECT_BITS * int(n8[-1])) & 0xFFFF
         else:
-            words = val[single]
+            words = np.take(val, single)
             token, y, p = single, words & COORD_MASK, words >> POLARITY_BIT
             self.base_y = last_or(bases & COORD_MASK, self.base_y)
         self.polarity = last_or(bases >> POLARITY_BIT, self.polarity)
@@ -103,7 +104,7 @@ class LibcaerCmpDecoder(PayloadDecoderBase):
         t_us = lookup(n_high, highs, self._high) << 12
         t_us |= lookup(n_low, lows, self._low)
         self.x, self._high, self._low = last_or(xs, self.x), last_or(highs, self._high), last_or(lows, self._low)
-        return x, y, t_us, p
+        return as_event_columns(x, y, t_us, p)
 
 
 def encode_libcaer_cmp(

@@ -16,7 +16,22 @@ import numpy as np
 
 from msg_adapters.payload import require_whole
 
-__all__ = ["emit_order", "last_value", "split_tokens", "vector_events"]
+__all__ = [
+    "as_event_columns",
+    "as_words",
+    "changed",
+    "codes",
+    "counts_at",
+    "emit_order",
+    "in_chunks",
+    "interleave",
+    "last_or",
+    "last_value",
+    "lookup",
+    "running_count",
+    "scan",
+    "vector_events",
+]
 
 CODE_SHIFT = 12
 PAYLOAD_MASK = 0x0FFF
@@ -27,21 +42,36 @@ CHUNK_WORDS = 1 << 16
 
 
 def in_chunks(
-    code: np.ndarray, val: np.ndarray, decode_words: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, ...]]
+    words: np.ndarray,
+    decode_words: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, ...]],
+    code: np.ndarray | None = None,
 ) -> tuple[np.ndarray, ...]:
-    """Run a stateful ``decode_words(code, val)`` over consecutive chunks and concatenate its outputs."""
-    n = int(code.shape[0])
-    if n <= CHUNK_WORDS:
-        return decode_words(code, val)
-    parts = [decode_words(code[i : i + CHUNK_WORDS], val[i : i + CHUNK_WORDS]) for i in range(0, n, CHUNK_WORDS)]
+    """Run a stateful ``decode_words(code, val)`` over consecutive chunks of 16-bit ``words``; concatenate.
+
+    Codes and 12-bit values are split per chunk, so each part of the payload
+    is read once into cache; ``code`` may be passed when the caller already
+    computed it for the whole packet (for validation).
+    """
+    n = int(words.shape[0])
+    parts = []
+    for i in range(0, max(n, 1), CHUNK_WORDS):
+        chunk = words[i : i + CHUNK_WORDS]
+        chunk_code = codes(chunk) if code is None else code[i : i + CHUNK_WORDS]
+        parts.append(decode_words(chunk_code, chunk & PAYLOAD_MASK))
+    if len(parts) == 1:
+        return parts[0]
     return tuple(np.concatenate(column) for column in zip(*parts, strict=True))
 
 
-def split_tokens(payload: np.ndarray, big_endian: bool, what: str) -> tuple[np.ndarray, np.ndarray]:
-    """(code, 12-bit payload) per 16-bit word of ``payload`` (uint8 bytes)."""
+def as_words(payload: np.ndarray, big_endian: bool, what: str) -> np.ndarray:
+    """The 16-bit words of ``payload`` (uint8 bytes) in the given byte order."""
     require_whole(payload, 2, what, "16-bit words")
-    words = payload.view(">u2" if big_endian else "<u2")
-    return (words >> CODE_SHIFT).astype(np.uint8), words & PAYLOAD_MASK
+    return payload.view(">u2" if big_endian else "<u2")
+
+
+def codes(words: np.ndarray) -> np.ndarray:
+    """The 4-bit code (bits 12-15) of each word, as uint8."""
+    return (words >> CODE_SHIFT).astype(np.uint8)
 
 
 def running_count(mask: np.ndarray) -> np.ndarray:
@@ -138,6 +168,19 @@ def emit_order(
     per_token[vector_pos] = vector_count
     start = np.cumsum(per_token) - per_token
     return start[single_pos], start[vector_pos][row] + rank
+
+
+def as_event_columns(
+    x: np.ndarray, y: np.ndarray, t: np.ndarray, p: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per-chunk outputs in the batch dtypes: u16 coordinates (wrapping like upstream's uint16), i64 time, i8 ±1.
+
+    Narrowing before the chunks are concatenated keeps the final copy small.
+    """
+    sign = p.astype(np.int8)
+    sign <<= 1
+    sign -= 1
+    return x.astype(np.uint16), y.astype(np.uint16), t.astype(np.int64, copy=False), sign
 
 
 def last_or(values: np.ndarray, default: int) -> int:

@@ -208,7 +208,6 @@ class VoxelGridBuilder:
         num_bins: int = 5,
         width: int = 346,
         height: int = 260,
-        *,
         normalize: bool = True,
         time_norm: TimeNorm = "events",
     ) -> None:

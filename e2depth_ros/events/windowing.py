@@ -130,7 +130,8 @@ class FixedDurationWindower(_Stream):
             if is_break and self._start is not None:
                 out += self._restart(int(batch.t[lo]))
             self._extend(batch.slice(lo, hi), out)
-        self._last_t = int(batch.t[-1])
+        if len(batch):
+            self._last_t = int(batch.t[-1])
         return out
 
     def flush(self) -> list[Window]:

@@ -24,7 +24,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -40,7 +39,7 @@ from e2depth_ros.node.image_conversion import colorize_log_depth, depth_image, h
 from e2depth_ros.node.inference_worker import InferenceWorker
 from e2depth_ros.node.parameters import DVS_EVENT_ARRAY, EVENT_PACKET, PARAMETERS, NodeConfig, read_config
 from e2depth_ros.node.qos import events_qos, output_qos
-from e2depth_ros.node.stats import LatencyWindow, diagnostic_status, log_line, stats_dict, stats_json
+from e2depth_ros.node.stats import Timings, diagnostic_status, log_line, stats_dict, stats_json
 from e2depth_ros.pipeline import DepthPipeline
 from e2depth_ros.types import Window
 
@@ -164,9 +163,9 @@ class DepthNode(Node):
         self._stats_pub = self.create_publisher(String, "~/stats", qos)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos)
         self.create_service(Trigger, "~/reset", self._on_reset)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
 
-        self._latency = LatencyWindow()
+        self._timings = Timings()
         self._published = 0
         self._internal_errors = 0
         self._last_stamp_ns: int | None = None
@@ -224,10 +223,7 @@ class DepthNode(Node):
             return
         self._detect_timer.cancel()
         self.destroy_timer(self._detect_timer)
-        try:
-            self._subscribe(usable[0])
-        except ConfigError as err:
-            self.get_logger().error(str(err))
+        self._subscribe(usable[0])  # a ConfigError (interface package missing) ends spin: exit code 2
 
     # ---- callbacks (executor thread) ---------------------------------------------------
 
@@ -245,6 +241,7 @@ class DepthNode(Node):
             return
         for window in windows:
             self._worker.submit((window, received_ns))
+        self._timings.add("callback", (time.monotonic_ns() - received_ns) / 1e6)
 
     def _on_drop(self, item: tuple[Window, int]) -> None:
         self._pipeline.drop(item[0])
@@ -275,13 +272,11 @@ class DepthNode(Node):
     def _on_camera_info(self, msg: CameraInfo) -> None:
         self._camera_info = msg
 
-    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+    def _after_set_parameters(self, params: list[Parameter]) -> None:
+        """Apply accepted changes (rclpy has checked type and read-only before)."""
         for p in params:
             if p.name == "publish_color":
-                if p.type_ != Parameter.Type.BOOL:
-                    return SetParametersResult(successful=False, reason="publish_color must be a bool")
-                self._publish_color = p.value
-        return SetParametersResult(successful=True)
+                self._publish_color = bool(p.value)
 
     def _on_stats_timer(self) -> None:
         stats = self.stats()
@@ -321,7 +316,8 @@ class DepthNode(Node):
             self._color_pub.publish(rgb_image(rgb, hdr))
         self._published += 1
         self._last_stamp_ns = frame.stamp_ns
-        self._latency.add((time.monotonic_ns() - received_ns) / 1e6, infer_ms)
+        self._timings.add("latency", (time.monotonic_ns() - received_ns) / 1e6)
+        self._timings.add("infer", infer_ms)
 
     def _on_worker_error(self, item: tuple[Window, int], err: BaseException) -> None:
         if self._closing or not rclpy.ok(context=self.context):
@@ -340,7 +336,7 @@ class DepthNode(Node):
             self._worker.counters(),
             published=self._published,
             internal_errors=self._internal_errors,
-            timings=self._latency.summary(),
+            timings=self._timings.summary(),
             events_type=self._events_type,
             last_stamp_ns=self._last_stamp_ns,
             uptime_s=time.monotonic() - self._started,

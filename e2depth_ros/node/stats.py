@@ -1,7 +1,9 @@
 """Health of the node: one stats dict feeding ``~/stats`` (JSON), ``/diagnostics`` and a log line.
 
-Latencies are wall-clock ms from the arrival of the event message that closed a
-window (the window's last event reached the node) to the depth publication.
+Timings (wall-clock ms): ``latency`` from the arrival of the event message that
+closed a window to the depth publication; ``infer`` voxelization + network step;
+``callback`` the subscription callback (decode, window, enqueue), which must stay
+far below the message period.
 """
 
 from __future__ import annotations
@@ -20,37 +22,30 @@ if TYPE_CHECKING:
     from e2depth_ros.node.inference_worker import WorkerCounters
     from e2depth_ros.pipeline import PipelineCounters
 
-__all__ = ["LatencyWindow", "diagnostic_status", "log_line", "stats_dict", "stats_json"]
+__all__ = ["Timings", "diagnostic_status", "log_line", "stats_dict", "stats_json"]
 
 
-class LatencyWindow:
-    """The last ``size`` samples of two timings (ms), thread-safe; percentiles over them."""
+class Timings:
+    """The last ``size`` samples (ms) of each named timing, thread-safe; p50/p99/max over them."""
 
     def __init__(self, size: int = 2000) -> None:
-        self._latency: deque[float] = deque(maxlen=size)
-        self._infer: deque[float] = deque(maxlen=size)
+        self._size = size
+        self._samples: dict[str, deque[float]] = {}
         self._lock = threading.Lock()
 
-    def add(self, latency_ms: float, infer_ms: float) -> None:
+    def add(self, name: str, ms: float) -> None:
         with self._lock:
-            self._latency.append(latency_ms)
-            self._infer.append(infer_ms)
+            self._samples.setdefault(name, deque(maxlen=self._size)).append(ms)
 
-    def summary(self) -> dict[str, float | None]:
-        with self._lock:
-            lat = np.array(self._latency, dtype=np.float64)
-            inf = np.array(self._infer, dtype=np.float64)
-
-        def pct(a: np.ndarray, q: float) -> float | None:
-            return round(float(np.percentile(a, q)), 3) if a.size else None
-
-        return {
-            "latency_ms_p50": pct(lat, 50),
-            "latency_ms_p99": pct(lat, 99),
-            "latency_ms_max": round(float(lat.max()), 3) if lat.size else None,
-            "infer_ms_p50": pct(inf, 50),
-            "infer_ms_p99": pct(inf, 99),
-        }
+    def summary(self, names: tuple[str, ...] = ("latency", "infer", "callback")) -> dict[str, float | None]:
+        """``{name}_ms_p50``, ``_p99``, ``_max`` for each name (None before the first sample)."""
+        out: dict[str, float | None] = {}
+        for name in names:
+            with self._lock:
+                a = np.array(self._samples.get(name, ()), dtype=np.float64)
+            for key, value in (("p50", 50), ("p99", 99), ("max", 100)):
+                out[f"{name}_ms_{key}"] = round(float(np.percentile(a, value)), 3) if a.size else None
+        return out
 
 
 def _max_rss_mb() -> float:

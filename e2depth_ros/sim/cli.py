@@ -95,6 +95,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-noise", action="store_true", help="no shot noise, leak or refractory period")
     p.add_argument("--max-px-per-step", type=float, default=2.0, help="image motion bound per render step (px)")
+    p.add_argument(
+        "--motion-percentile", type=float, default=95.0, help="percentile of pixel motion held to that bound"
+    )
     p.add_argument("--min-substeps", type=int, default=20, help="renders per depth interval, lower bound")
     p.add_argument("--max-substeps", type=int, default=60, help="renders per depth interval, upper bound")
     p.add_argument("--supersample", type=int, default=1, help="s x s samples per pixel (geometry anti-aliasing)")
@@ -140,6 +143,7 @@ def _specs(args: argparse.Namespace) -> list[SequenceSpec]:
             contrast=tuple(args.contrast) if args.contrast else None,
             noise=not args.no_noise,
             max_px_per_step=args.max_px_per_step,
+            motion_percentile=args.motion_percentile,
             min_substeps=args.min_substeps,
             max_substeps=args.max_substeps,
             supersample=args.supersample,

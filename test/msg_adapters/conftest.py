@@ -9,7 +9,7 @@ import pytest
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from e2depth_ros.types import EventBatch
-from msg_adapters.cdr import CdrWriter
+from msg_adapters.event_packet import write_packet
 
 INTERFACES = Path(__file__).resolve().parents[2] / "msg_adapters" / "interfaces"
 
@@ -62,18 +62,8 @@ def same_events():
 def packet_bytes(
     encoding: str, payload: bytes, *, time_base: int = 0, width: int = 346, height: int = 260, big_endian: bool = False
 ) -> bytes:
-    """An EventPacket around a hand-made payload (envelope via the library's CDR writer)."""
-    writer = CdrWriter()
-    writer.header(0, "cam")
-    writer.u32(height)
-    writer.u32(width)
-    writer.u64(0)
-    writer.u64(time_base)
-    writer.string(encoding)
-    writer.u8(1 if big_endian else 0)
-    writer.u32(len(payload))
-    writer.raw(payload)
-    return writer.getvalue()
+    """An EventPacket around a hand-made payload."""
+    return write_packet(payload, encoding, width, height, "cam", 0, 0, time_base, big_endian)
 
 
 @pytest.fixture(scope="session")

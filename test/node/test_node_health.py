@@ -11,14 +11,15 @@ from rclpy.qos import HistoryPolicy, ReliabilityPolicy
 from e2depth_ros.errors import ConfigError
 from e2depth_ros.node.inference_worker import WorkerCounters
 from e2depth_ros.node.qos import events_qos, output_qos
-from e2depth_ros.node.stats import LatencyWindow, diagnostic_status, log_line, stats_dict, stats_json
+from e2depth_ros.node.stats import Timings, diagnostic_status, log_line, stats_dict, stats_json
 from e2depth_ros.pipeline import PipelineCounters
 
 
 def _stats(**pipeline) -> dict:
-    lat = LatencyWindow(size=4)
+    lat = Timings(size=4)
     for ms in (1.0, 2.0, 3.0, 4.0, 100.0):  # the window keeps the last 4
-        lat.add(ms, ms / 2)
+        lat.add("latency", ms)
+        lat.add("infer", ms / 2)
     return stats_dict(
         PipelineCounters(**pipeline),
         WorkerCounters(submitted=5, processed=4, dropped=1, max_backlog_seen=2),
@@ -36,7 +37,7 @@ def test_stats_are_json_and_percentiles_cover_the_recent_window():
     back = json.loads(stats_json(s))
     assert back["windows"] == 5 and back["resets_by_reason"] == {"time_gap": 1} and back["published"] == 4
     assert back["latency_ms_p50"] == pytest.approx(3.5) and back["latency_ms_max"] == 100.0
-    assert back["infer_ms_p50"] == pytest.approx(1.75)
+    assert back["infer_ms_p50"] == pytest.approx(1.75) and back["callback_ms_p50"] is None
     assert back["max_backlog_seen"] == 2 and back["rss_mb"] > 0 and back["max_rss_mb"] >= back["rss_mb"] - 1
 
 

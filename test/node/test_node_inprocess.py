@@ -42,7 +42,9 @@ def make_node(tmp_path):
 def test_publish_color_can_change_at_run_time_and_the_rest_is_read_only(make_node, tiny_checkpoint):
     node, _ = make_node(f"checkpoint:={tiny_checkpoint}", "events_type:=auto")
     assert node.set_parameters([Parameter("publish_color", value=False)])[0].successful
-    assert node.get_parameter("publish_color").value is False
+    assert node.get_parameter("publish_color").value is False and node._publish_color is False
+    assert not node.set_parameters([Parameter("publish_color", value="yes")])[0].successful
+    assert node.set_parameters([Parameter("publish_color", value=True)])[0].successful and node._publish_color
     result = node.set_parameters([Parameter("window_ms", value=20.0)])[0]
     assert not result.successful and "read-only" in result.reason
     assert node.get_parameter("window_ms").value == 50.0

@@ -167,6 +167,7 @@ def test_event_array_node_streams_metric_depth_and_survives_bad_input(
     s = phases["stream"]
     assert _stamps(s) == _window_stamps(T0 + WINDOW_NS, 19), s["stats"]
     _check_images(s, 64, 48, "davis_left")
+    assert all(s["stats"][f"{k}_ms_p50"] is not None for k in ("latency", "infer", "callback"))
     # NaN exactly where the depth exceeds max_range_m; valid pixels equal the offline pipeline
     for got, exp in zip(s["depth"], expected[:19], strict=True):
         clear = np.abs(exp.depth_m - threshold) > 1e-3 * threshold
