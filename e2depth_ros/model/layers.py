@@ -34,16 +34,24 @@ def _zero_state(x: Tensor, channels: int) -> Tensor:
     return x.new_zeros((x.shape[0], channels, *x.shape[2:]))
 
 
-def _norm_layer(norm: str, channels: int) -> nn.Module | None:
-    """Official ``ConvLayer`` normalisation: BN, or IN with running statistics."""
-    if norm == "BN":
-        return nn.BatchNorm2d(channels)
-    if norm == "IN":
-        return nn.InstanceNorm2d(channels, track_running_stats=True)
-    return None
+class _NormActivation(nn.Module):
+    """Shared tail of the official conv layers: optional BN/IN (``norm_layer``), then optional ReLU."""
+
+    relu = True
+
+    def _attach_norm(self, norm: str, channels: int) -> None:
+        if norm == "BN":
+            self.norm_layer = nn.BatchNorm2d(channels)
+        elif norm == "IN":
+            self.norm_layer = nn.InstanceNorm2d(channels, track_running_stats=True)
+
+    def _finish(self, out: Tensor) -> Tensor:
+        if hasattr(self, "norm_layer"):
+            out = self.norm_layer(out)
+        return torch.relu(out) if self.relu else out
 
 
-class ConvLayer(nn.Module):
+class ConvLayer(_NormActivation):
     """Conv2d -> optional norm -> optional ReLU (official ``ConvLayer``)."""
 
     def __init__(
@@ -60,15 +68,10 @@ class ConvLayer(nn.Module):
         super().__init__()
         self.conv2d = nn.Conv2d(in_channels, out_channels, kernel_size, stride, padding, bias=norm != "BN")
         self.relu = relu
-        norm_layer = _norm_layer(norm, out_channels)
-        if norm_layer is not None:
-            self.norm_layer = norm_layer
+        self._attach_norm(norm, out_channels)
 
     def forward(self, x: Tensor) -> Tensor:
-        out = self.conv2d(x)
-        if hasattr(self, "norm_layer"):
-            out = self.norm_layer(out)
-        return torch.relu(out) if self.relu else out
+        return self._finish(self.conv2d(x))
 
 
 class UpsampleConvLayer(ConvLayer):
@@ -78,23 +81,18 @@ class UpsampleConvLayer(ConvLayer):
         return super().forward(F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False))
 
 
-class TransposedConvLayer(nn.Module):
-    """ConvTranspose2d stride 2 (official decoder with ``use_upsample_conv=False``)."""
+class TransposedConvLayer(_NormActivation):
+    """ConvTranspose2d stride 2 -> optional norm -> ReLU (official decoder with ``use_upsample_conv=False``)."""
 
     def __init__(self, in_channels: int, out_channels: int, kernel_size: int, padding: int = 0, *, norm: str = "none"):
         super().__init__()
         self.transposed_conv2d = nn.ConvTranspose2d(
             in_channels, out_channels, kernel_size, stride=2, padding=padding, output_padding=1, bias=norm != "BN"
         )
-        norm_layer = _norm_layer(norm, out_channels)
-        if norm_layer is not None:
-            self.norm_layer = norm_layer
+        self._attach_norm(norm, out_channels)
 
     def forward(self, x: Tensor) -> Tensor:
-        out = self.transposed_conv2d(x)
-        if hasattr(self, "norm_layer"):
-            out = self.norm_layer(out)
-        return torch.relu(out)
+        return self._finish(self.transposed_conv2d(x))
 
 
 class ResidualBlock(nn.Module):

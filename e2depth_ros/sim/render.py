@@ -145,7 +145,7 @@ class Renderer:
         oi = np.where(ground, 0, o)
         if len(sc.box_min):
             local = p - sc.boxes_at(t_s)[0].astype(np.float32)[oi]
-            u = np.where(ax == 0, local[:, 2], local[:, 0]) + oi * np.float32(7.31)
+            u = np.where(ax == 0, local[:, 2], local[:, 0]) + oi.astype(np.float32) * np.float32(7.31)
             v = np.where(ax == 1, local[:, 2], local[:, 1])
             u = np.where(ground, p[:, 0], u)
             v = np.where(ground, p[:, 2], v)

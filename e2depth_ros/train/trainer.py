@@ -268,13 +268,19 @@ class Trainer:
         return sha
 
     def load_optimizer(self, checkpoint_path: str | Path) -> bool:
-        """Restore optimiser state and step from ``<checkpoint>.optim`` if present (``--resume``)."""
+        """Restore optimiser state and step from ``<checkpoint>.optim`` if present (``--resume``).
+
+        The learning rate of this run's config replaces the saved one, so a resumed run
+        can continue with a lower rate.
+        """
         side = Path(checkpoint_path)
         side = side.with_name(side.name + ".optim")
         if not side.is_file():
             return False
         state = torch.load(side, map_location=self.device, weights_only=True)
         self.optimizer.load_state_dict(state["optimizer"])
+        for group in self.optimizer.param_groups:  # the configured learning rate wins over the saved one
+            group["lr"] = self.config.lr
         self.step = int(state["step"])
         return True
 

@@ -24,11 +24,13 @@ def _voxels(n: int, h: int, w: int, seed: int) -> np.ndarray:
 @pytest.mark.slow
 def test_compiled_path_stays_close_to_fp32_and_resets(tmp_path, monkeypatch):
     monkeypatch.setenv("E2DEPTH_CACHE_DIR", str(tmp_path))
+    monkeypatch.delenv("TORCHINDUCTOR_CACHE_DIR", raising=False)
     torch.manual_seed(0)
     net = E2DepthNet(SHALLOW).eval()
     ref = DepthEstimator(net, precision="fp32")
     fast = DepthEstimator(net, precision="bf16-compile")
     fast.warmup(30, 44)
+    assert any((tmp_path / "inductor").iterdir()), "compiled code is cached under $E2DEPTH_CACHE_DIR"
     voxels = _voxels(4, 30, 44, seed=1)
     outputs = []
     for voxel in voxels:

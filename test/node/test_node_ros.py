@@ -188,12 +188,12 @@ def test_event_array_node_streams_metric_depth_and_survives_bad_input(
     assert _delta(phases, "malformed", "stream", "decode_errors") == 2
     assert _delta(phases, "malformed", "stream", "dropped_events") == 6
     assert _delta(phases, "malformed", "stream", "messages") == len(malformed)
-    assert _stamps(m) == _window_stamps(T0 + 1000 * MS, 10)
+    assert _stamps(m) == _window_stamps(T0 + 1000 * MS, 10), m["stats"]
     assert m["stats"]["internal_errors"] == 0 and m["stats"]["inference_failures"] == 0
 
     # jump forward by 8.5 s: the pending window closes, the state resets, windows realign
     j = phases["jump"]
-    assert _stamps(j) == [T0 + 1500 * MS, *_window_stamps(T0 + 10_050 * MS, 5)]
+    assert _stamps(j) == [T0 + 1500 * MS, *_window_stamps(T0 + 10_050 * MS, 5)], j["stats"]
     assert _delta(phases, "jump", "malformed", "state_resets") == 1
     assert j["stats"]["resets_by_reason"] == {"time_gap": 1}
     fresh = DepthPipeline(DepthEstimator(load_checkpoint(ckpt).model), events_type=DVS_EVENT_ARRAY)
@@ -286,6 +286,7 @@ def test_event_packet_node_auto_detects_and_decodes_several_encodings(
         "frame_id:=tiny_optical_frame",
         f"camera_info_file:={calib}",
         "mask_no_events:=true",
+        "max_backlog_windows:=16",  # no drops from load hiccups here: the policy is tested above
     )
     plan = {
         "topic": f"{ns}/events",
@@ -300,9 +301,9 @@ def test_event_packet_node_auto_detects_and_decodes_several_encodings(
     }
     phases = _run_harness(ros_spawn, tmp_path, plan)
     assert phases["libcaer"]["stats"]["events_type"] == EVENT_PACKET
-    assert _stamps(phases["libcaer_cmp"]) == _window_stamps(T0 + WINDOW_NS, 9)
-    assert _stamps(phases["evt3"]) == _window_stamps(T0 + 500 * MS, 10)
-    assert _stamps(phases["libcaer"]) == _window_stamps(T0 + 1000 * MS, 6)
+    assert _stamps(phases["libcaer_cmp"]) == _window_stamps(T0 + WINDOW_NS, 9), phases["libcaer_cmp"]["stats"]
+    assert _stamps(phases["evt3"]) == _window_stamps(T0 + 500 * MS, 10), phases["evt3"]["stats"]
+    assert _stamps(phases["libcaer"]) == _window_stamps(T0 + 1000 * MS, 6), phases["libcaer"]["stats"]
     for name, phase in phases.items():
         _check_images(phase, 64, 48, "tiny_optical_frame")
         # NaN exactly at the pixels without events in the window (mask_no_events)

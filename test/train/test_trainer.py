@@ -117,8 +117,10 @@ def test_tiny_run_decreases_the_loss_on_a_fixed_batch_and_writes_a_loadable_chec
         torch.testing.assert_close(a, b)
     assert (tmp_path / "best.pt").is_file() and (tmp_path / "summary.json").is_file()
     # resume: the optimiser state and step come back
-    again = Trainer(loaded.model, TrainConfig(steps=1, log_every=0))
+    again = Trainer(loaded.model, TrainConfig(steps=1, lr=3e-4, log_every=0))
     assert again.load_optimizer(tmp_path / "last.pt") and again.step == 20
+    assert again.optimizer.state_dict()["state"]  # Adam moments restored
+    assert again.optimizer.param_groups[0]["lr"] == 3e-4
 
 
 def _grads(model: E2DepthNet) -> torch.Tensor:
