@@ -11,7 +11,7 @@ import torch
 from e2depth_ros.model import DepthEstimator, E2DepthNet, ModelConfig, backends
 
 # A shallow network keeps the (cold) compilation short; the code path is the full one.
-SHALLOW = ModelConfig(base_num_channels=4, num_encoders=2, num_residual_blocks=1)
+SHALLOW = ModelConfig(base_num_channels=4, num_encoders=1, num_residual_blocks=0)
 
 
 def _voxels(n: int, h: int, w: int, seed: int) -> np.ndarray:
