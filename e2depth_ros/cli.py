@@ -24,7 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def resolve(name: str):  # noqa: ANN201 - returns the subcommand's main
+def resolve(name: str):
     """Import a subcommand's ``main`` lazily so that ``--help`` stays fast."""
     target, _ = COMMANDS[name]
     module, func = target.split(":")

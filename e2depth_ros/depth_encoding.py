@@ -23,11 +23,11 @@ DEFAULT_ALPHA = 3.70378
 ArrayT = TypeVar("ArrayT")
 
 
-def _exp(a):  # noqa: ANN001, ANN202 - numpy or torch
+def _exp(a):
     return a.exp() if hasattr(a, "exp") else np.exp(a)
 
 
-def _log(a):  # noqa: ANN001, ANN202
+def _log(a):
     return a.log() if hasattr(a, "log") else np.log(a)
 
 

@@ -38,7 +38,8 @@ class Result:
                 text += f", ratio {self.ratio:.3g}x"
             text += ")"
         if self.extra:
-            text += "  " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in self.extra.items())
+            parts = (f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in self.extra.items())
+            text += "  " + ", ".join(parts)
         return text
 
 

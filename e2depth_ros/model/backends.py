@@ -19,7 +19,7 @@ import torch
 from torch import Tensor
 
 from e2depth_ros.errors import ConfigError
-from e2depth_ros.model.fast import FastE2DepthNet
+from e2depth_ros.model.fast import FastE2DepthNet, int8_available, quantize_gates
 from e2depth_ros.model.network import E2DepthNet
 
 __all__ = ["BACKENDS", "Backend", "CompiledBackend", "EagerBackend", "cache_dir", "make_backend"]
@@ -70,14 +70,17 @@ class CompiledBackend(Backend):
     so a new checkpoint reuses it); :meth:`prepare` compiles, ``warmup`` calls
     it.  Zero states are passed explicitly so the first window uses the same
     graph as the others.  If compilation fails (e.g. no C++ compiler) it logs a
-    warning and runs the bf16 eager path instead.
+    warning and runs the bf16 eager path instead.  With ``int8_gates`` the
+    ConvLSTM gate convs run in int8 (:func:`~e2depth_ros.model.fast.quantize_gates`).
     """
 
-    def __init__(self, model: E2DepthNet, *, device: torch.device, dtype: torch.dtype = torch.bfloat16) -> None:
-        self.name = "bf16-compile" if dtype == torch.bfloat16 else "fp16-compile"
+    def __init__(self, model: E2DepthNet, *, device: torch.device, int8_gates: bool = False) -> None:
+        self.name = "int8-compile" if int8_gates else "bf16-compile"
         self.device = device
-        self.dtype = dtype
-        self.model = FastE2DepthNet(model).eval().cast(dtype, device)
+        self.dtype = torch.bfloat16
+        self.model = FastE2DepthNet(model).eval().cast(self.dtype, device)
+        if int8_gates:
+            quantize_gates(self.model)
         os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", str(cache_dir() / "inductor"))
         self._compiled = torch.compile(self.model, dynamic=False)
         self._zeros: dict[tuple[int, ...], list] = {}
@@ -133,7 +136,8 @@ BACKENDS: dict[str, Callable[[E2DepthNet, torch.device], Backend]] = {
     "fp32": _eager(torch.float32, channels_last=False),
     "bf16": _eager(torch.bfloat16, channels_last=True),
     "fp16": _eager(torch.float16, channels_last=True),
-    "bf16-compile": lambda model, device: CompiledBackend(model, device=device, dtype=torch.bfloat16),
+    "bf16-compile": lambda model, device: CompiledBackend(model, device=device),
+    "int8-compile": lambda model, device: CompiledBackend(model, device=device, int8_gates=True),
 }
 
 
@@ -144,5 +148,8 @@ def make_backend(precision: str, model: E2DepthNet, device: torch.device) -> Bac
         raise ConfigError(msg)
     if precision == "fp16" and device.type != "cuda":
         msg = f"precision 'fp16' needs a CUDA device, got {device}"
+        raise ConfigError(msg)
+    if precision == "int8-compile" and (device.type != "cpu" or not int8_available()):
+        msg = f"precision 'int8-compile' needs a CPU with oneDNN int8 support, got {device}"
         raise ConfigError(msg)
     return BACKENDS[precision](model, device)

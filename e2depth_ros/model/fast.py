@@ -9,11 +9,17 @@ save), so that rounding does not accumulate in the state over many windows.  The
 prediction conv and the sigmoid also stay fp32 (they cost nothing): a bf16
 output would quantise log depth in steps of 2^-8, i.e. up to 0.7% of the
 metric depth near 80 m.  Every other block is the reference module.
+
+:func:`quantize_gates` optionally swaps the ConvLSTM gate convolutions (half of
+the network's multiply-adds) for oneDNN int8 ones (AMX-INT8 / VNNI): weights
+int8 per output channel, the ``cat([x, h])`` input quantised per tensor and per
+step (dynamic scale = max |value| / 127, zero point 128), output bf16.
 """
 
 from __future__ import annotations
 
 import copy
+import weakref
 
 import torch
 from torch import Tensor, nn
@@ -21,7 +27,7 @@ from torch import Tensor, nn
 from e2depth_ros.model.layers import ConvLSTM
 from e2depth_ros.model.network import E2DepthNet
 
-__all__ = ["FastConvLSTM", "FastE2DepthNet", "Fp32Prediction"]
+__all__ = ["FastConvLSTM", "FastE2DepthNet", "Fp32Prediction", "Int8Conv2d", "int8_available", "quantize_gates"]
 
 
 class FastConvLSTM(nn.Module):
@@ -81,3 +87,71 @@ class FastE2DepthNet(nn.Module):
 
     def forward(self, x: Tensor, states: list | None = None) -> tuple[Tensor, list]:
         return self.unetrecurrent(x, states)
+
+
+#: packed oneDNN weights by id; opaque tensors cannot enter a compiled graph, ids can.
+_PACKED: dict[int, tuple[Tensor, Tensor, Tensor, Tensor, list[int]]] = {}
+
+
+@torch.library.custom_op("e2depth::int8_conv2d", mutates_args=())
+def _int8_conv2d(qx: Tensor, scale: Tensor, key: int, out_channels: int) -> Tensor:
+    """Stride-1 conv of the uint8 input ``qx`` (zero point 128, ``scale``) with the packed ``_PACKED[key]``."""
+    packed, weight_scale, weight_zero_point, bias, padding = _PACKED[key]
+    return torch.ops.onednn.qconv2d_pointwise.tensor(
+        qx, scale, torch.tensor(128), packed, weight_scale, weight_zero_point, bias,
+        [1, 1], padding, [1, 1], 1, 1.0, 0, torch.bfloat16, "none", [], "",
+    )  # fmt: skip
+
+
+@_int8_conv2d.register_fake
+def _(qx: Tensor, scale: Tensor, key: int, out_channels: int) -> Tensor:
+    n, _, h, w = qx.shape  # "same" convolutions only (see Int8Conv2d)
+    return qx.new_empty((n, out_channels, h, w), dtype=torch.bfloat16).contiguous(memory_format=torch.channels_last)
+
+
+class Int8Conv2d(nn.Module):
+    """Inference-only int8 twin of a stride-1 "same" ``nn.Conv2d`` through ``torch.ops.onednn`` (CPU only).
+
+    Weights are int8 per output channel; the input is quantised per call with
+    scale max |x| / 127 and zero point 128; the output is bf16.  The packed
+    weight is an opaque oneDNN tensor that cannot be copied or traced, so it
+    lives in a module-level table and the compiled graph sees a custom op.
+    """
+
+    def __init__(self, conv: nn.Conv2d) -> None:
+        super().__init__()
+        square = conv.kernel_size[0] == conv.kernel_size[1] == 2 * conv.padding[0] + 1 == 2 * conv.padding[1] + 1
+        if conv.stride != (1, 1) or conv.dilation != (1, 1) or conv.groups != 1 or conv.bias is None or not square:
+            msg = "int8 conv supports stride 1, dilation 1, one group, 'same' padding, with bias"
+            raise ValueError(msg)
+        weight = conv.weight.detach().float().cpu()
+        scale = (weight.abs().amax(dim=(1, 2, 3)) / 127.0).clamp_min(1e-12)
+        qweight = torch.round(weight / scale[:, None, None, None]).clamp(-127, 127).to(torch.int8)
+        padding = list(conv.padding)
+        qweight = qweight.contiguous(memory_format=torch.channels_last)
+        packed = torch.ops.onednn.qconv_prepack(qweight, scale, 1.0, 128, [1, 1], padding, [1, 1], 1, None)
+        bias = conv.bias.detach().float().cpu()
+        self.out_channels = conv.out_channels
+        self.key = id(self)
+        _PACKED[self.key] = (packed, scale, torch.zeros(conv.out_channels, dtype=torch.int64), bias, padding)
+        weakref.finalize(self, _PACKED.pop, self.key, None)
+
+    def forward(self, x: Tensor) -> Tensor:
+        # Quantisation stays outside the custom op so that a compiler fuses it with x's producer.
+        scale = (x.abs().amax().float() / 127.0).clamp_min(1e-8)
+        qx = (torch.round(x.float() / scale) + 128).clamp(0, 255).to(torch.uint8)
+        return _int8_conv2d(qx.contiguous(memory_format=torch.channels_last), scale, self.key, self.out_channels)
+
+
+def int8_available() -> bool:
+    """True where PyTorch has oneDNN int8 convolutions (x86 CPU builds)."""
+    return torch.backends.mkldnn.is_available() and hasattr(torch.ops.onednn, "qconv2d_pointwise")
+
+
+def quantize_gates(net: FastE2DepthNet) -> FastE2DepthNet:
+    """Replace every ConvLSTM ``Gates`` conv of ``net`` (on the CPU) by :class:`Int8Conv2d`, in place."""
+    for encoder in net.unetrecurrent.encoders:
+        block = encoder.recurrent_block
+        if isinstance(block, FastConvLSTM) and isinstance(block.Gates, nn.Conv2d):
+            block.Gates = Int8Conv2d(block.Gates)
+    return net

@@ -23,6 +23,7 @@ def _voxels(n: int, h: int, w: int, seed: int) -> np.ndarray:
 
 @pytest.mark.slow
 def test_compiled_path_stays_close_to_fp32_and_resets(tmp_path, monkeypatch):
+    """bf16-compile; int8-compile differs only in the gate convs, checked in test_model_int8.py."""
     monkeypatch.setenv("E2DEPTH_CACHE_DIR", str(tmp_path))
     monkeypatch.delenv("TORCHINDUCTOR_CACHE_DIR", raising=False)
     torch.manual_seed(0)

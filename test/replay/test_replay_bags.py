@@ -223,6 +223,12 @@ def test_replay_cli_writes_json_and_fails_cleanly(tiny_bag, tiny_checkpoint, tmp
     bad.write_bytes(b"not a checkpoint")
     assert main([str(tiny_bag[0]), "--checkpoint", str(bad)]) == 1
     assert "bad.pt" in capsys.readouterr().err
+    data = next(tiny_bag[0].glob("*.mcap")).read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    assert main([str(cut), "--checkpoint", str(tiny_checkpoint)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("e2depth replay: error:") and "cut.mcap" in err[-1]
 
 
 def test_malformed_event_message_is_counted_and_skipped(tmp_path: Path, tiny_checkpoint) -> None:
@@ -238,3 +244,35 @@ def test_malformed_event_message_is_counted_and_skipped(tmp_path: Path, tiny_che
         result = replay_bag(path, _estimator(tiny_checkpoint), ReplayConfig(sync=sync))
         assert result.decode_errors == 1, sync
         assert result.messages == 7 and result.frames_scored >= 2, sync
+
+
+def test_unconverted_ros1_bag_uses_the_ros1_decoder(tmp_path: Path, tiny_checkpoint) -> None:
+    """An MVSEC ``.bag`` straight from ROS 1: events go through the 13-byte ROS 1 decoder."""
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys.stores.ros2_humble import builtin_interfaces__msg__Time as Time
+    from rosbags.typesys.stores.ros2_humble import sensor_msgs__msg__Image as Image
+    from rosbags.typesys.stores.ros2_humble import std_msgs__msg__Header as Header
+
+    import msg_adapters
+    from e2depth_ros.replay.runner import ReplayConfig, replay_bag
+
+    store = _typestore()
+    rng = np.random.default_rng(8)
+    batches = random_batches(rng, T0, T0 + 150_000_000, 6, 100)
+    stamps = [T0 + k * 50_000_000 for k in (1, 2, 3)]
+    path = tmp_path / "mvsec.bag"
+    with Writer(path) as writer:
+        ev = writer.add_connection("/davis/left/events", "dvs_msgs/msg/EventArray", typestore=store)
+        dc = writer.add_connection("/davis/left/depth_image_raw", "sensor_msgs/msg/Image", typestore=store)
+        items = [(int(b.t[0]), ev, msg_adapters.encode_event_array_ros1(b)) for b in batches]
+        for s in stamps:
+            data = np.full((H, W), 12.0, "<f4").view(np.uint8).reshape(-1)
+            img = Image(Header(Time(s // 10**9, s % 10**9), "cam"), H, W, "32FC1", 0, W * 4, data)
+            items.append((s + 1, dc, bytes(store.serialize_ros1(img, "sensor_msgs/msg/Image"))))
+        for stamp, conn, raw in sorted(items, key=lambda i: i[0]):
+            writer.write(conn, stamp, raw)
+    with GroundTruthBag(path) as bag:
+        assert bag.events_type == msg_adapters.DVS_EVENT_ARRAY_ROS1
+    result = replay_bag(path, _estimator(tiny_checkpoint), ReplayConfig())
+    assert result.frames_scored == 3 and result.decode_errors == 0
+    assert result.events == sum(len(b) for b in batches)
