@@ -64,7 +64,7 @@ class CompiledBackend(Backend):
     """``torch.compile`` (inductor) of :class:`FastE2DepthNet` with bf16 weights, channels-last.
 
     Inductor fuses every elementwise op (gate nonlinearities, cell update, ReLU,
-    skip sums, pixel shuffle) into a few C++ loops around the oneDNN (AMX-BF16)
+    skip sums, bilinear upsampling) into a few C++ loops around the oneDNN (AMX-BF16)
     convolutions.  Compiled code is cached on disk by inductor's FX-graph cache
     under :func:`cache_dir` (keyed by graph and shapes, not by weight values,
     so a new checkpoint reuses it); :meth:`prepare` compiles, ``warmup`` calls

@@ -15,7 +15,9 @@ SHALLOW = ModelConfig(base_num_channels=4, num_encoders=1, num_residual_blocks=0
 
 @pytest.mark.slow
 @pytest.mark.skipif(not int8_available(), reason="needs oneDNN int8 (x86 CPU)")
-def test_int8_compiled_path_stays_close_to_fp32():
+def test_int8_compiled_path_stays_close_to_fp32(tmp_path, monkeypatch):
+    monkeypatch.setenv("E2DEPTH_CACHE_DIR", str(tmp_path))
+    monkeypatch.delenv("TORCHINDUCTOR_CACHE_DIR", raising=False)
     torch.manual_seed(0)
     net = E2DepthNet(SHALLOW).eval()
     ref = DepthEstimator(net, precision="fp32")
