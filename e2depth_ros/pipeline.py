@@ -24,7 +24,7 @@ from __future__ import annotations
 import logging
 import threading
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -37,7 +37,7 @@ from msg_adapters import StreamDecoder
 if TYPE_CHECKING:
     from e2depth_ros.model import DepthEstimator
 
-__all__ = ["DepthPipeline", "PipelineCounters"]
+__all__ = ["DepthPipeline", "PipelineCounters", "Windower"]
 
 log = logging.getLogger(__name__)
 
@@ -49,6 +49,16 @@ RESET_REQUESTED = "requested"
 
 #: (reason key, human-readable detail for the log line)
 Reason = tuple[str, str]
+
+
+class Windower(Protocol):
+    """The event-time cutter a pipeline drives (fixed windows, or one per ground-truth frame)."""
+
+    def push(self, batch: EventBatch) -> list[Window]: ...
+
+    def flush(self) -> list[Window]: ...
+
+    def reset(self) -> None: ...
 
 
 @dataclass(slots=True)
@@ -97,6 +107,11 @@ class DepthPipeline:
         num_bins: voxel-grid bins; must equal the estimator's.
         width, height: voxel-grid size in pixels; 0 = the sensor size from the messages.
         event_mask: add ``extras["event_mask"]`` ((H, W) bool, pixels that saw an event).
+        windower: what cuts the event stream (``push(batch)``, ``flush()``, ``reset()``
+            returning :class:`Window` lists); default a :class:`FixedDurationWindower`
+            of ``window_ns`` / ``max_gap_ns`` as in the node.  Replay passes
+            :class:`~e2depth_ros.evaluation.frame_windows.FrameWindows` to get one window
+            per ground-truth frame through the very same pipeline.
     """
 
     def __init__(
@@ -110,6 +125,7 @@ class DepthPipeline:
         width: int = 0,
         height: int = 0,
         event_mask: bool = False,
+        windower: Windower | None = None,
     ) -> None:
         est_bins = getattr(estimator, "num_bins", num_bins)
         if est_bins != num_bins:
@@ -125,7 +141,7 @@ class DepthPipeline:
         self._decoder = None
         if events_type is not None:
             self._decoder = StreamDecoder(events_type)
-        self._windower = FixedDurationWindower(window_ns=window_ns, max_gap_ns=max_gap_ns)
+        self._windower = windower or FixedDurationWindower(window_ns=window_ns, max_gap_ns=max_gap_ns)
         self._lock = threading.Lock()
         self._counters = PipelineCounters()
         self._pending: dict[int, _Pending] = {}

@@ -59,6 +59,12 @@ class FrameWindows:
         self._register_until(int(batch.t[-1]))
         return self._windower.push(batch)
 
+    def reset(self) -> None:
+        """Drop pending events; windows restart at the next frame stamp not yet registered."""
+        from e2depth_ros.events.windowing import FrameSyncWindower
+
+        self._windower = FrameSyncWindower()
+
     def flush(self) -> list[Window]:
         """End of stream: the windows of every remaining frame (empty after the last event)."""
         self._register_until(None)

@@ -216,12 +216,20 @@ def save_checkpoint(
     try:
         with os.fdopen(fd, "wb") as fh:
             torch.save(payload, fh)
+        os.chmod(tmp, _default_file_mode())  # mkstemp makes it owner-only; checkpoints get shipped
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     log.info("saved checkpoint %s (weights sha256 %s)", path, sha[:12])
     return sha
+
+
+def _default_file_mode() -> int:
+    """The mode ``open()`` would give a new file under the current umask."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
 
 
 def state_dict_sha256(state_dict: dict[str, torch.Tensor]) -> str:

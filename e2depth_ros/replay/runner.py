@@ -4,8 +4,8 @@ Two synchronisation modes:
 
 * ``frames``: one window per ground-truth frame, ``(previous depth stamp, this stamp]``
   (:class:`~e2depth_ros.evaluation.frame_windows.FrameWindows`, as in training; the depth
-  stamps are read in a first pass over the depth topic), decoded with the same ``StreamDecoder`` class and inferred with
-  ``DepthPipeline.infer``, so voxelisation, state handling and depth conversion are the
+  stamps are read in a first pass over the depth topic), given to the pipeline as its
+  windower, so decoding, voxelisation, state handling and depth conversion are the
   node's.  This is the paper's evaluation protocol (a prediction exactly at each GT).
 * ``fixed``: exactly what the node does, ``DepthPipeline.ingest`` (50 ms event-time
   windows) then ``infer``; each ground-truth frame is scored against the prediction
@@ -128,7 +128,6 @@ def replay_bag(path: str | Path, estimator: object, config: ReplayConfig | None 
     ``estimator`` is a :class:`~e2depth_ros.model.DepthEstimator` (reset here first).
     Raises :class:`~e2depth_ros.errors.BagError` for unreadable bags or missing topics.
     """
-    import msg_adapters
     from e2depth_ros.pipeline import DepthPipeline
 
     cfg = config or ReplayConfig()
@@ -140,22 +139,19 @@ def replay_bag(path: str | Path, estimator: object, config: ReplayConfig | None 
     window_ns = round(cfg.window_ms * 1e6)
     with GroundTruthBag(path, events_topic=cfg.events_topic, depth_topic=cfg.depth_topic) as bag:
         result = ReplayResult(str(path), cfg.sync, bag.events_type)
+        frame_sync = cfg.sync == "frames"
         pipeline = DepthPipeline(
-            estimator, events_type=bag.events_type, window_ns=window_ns, num_bins=estimator.num_bins
+            estimator,
+            events_type=bag.events_type,
+            window_ns=window_ns,
+            num_bins=estimator.num_bins,
+            windower=FrameWindows(bag.depth_stamps()) if frame_sync else None,
         )
-        decoder = windower = None
-        if cfg.sync == "frames":
-            decoder = msg_adapters.StreamDecoder(bag.events_type)
-            windower = FrameWindows(bag.depth_stamps())
 
         def windows_of(raw: bytes) -> list:
-            result.messages += 1
             try:
-                if windower is None:
-                    return pipeline.ingest(raw)
-                return windower.push(decoder.decode(raw))
+                return pipeline.ingest(raw)
             except DecodeError as err:
-                result.decode_errors += 1
                 log.warning("skipping a malformed event message: %s", err)
                 return []
 
@@ -164,7 +160,7 @@ def replay_bag(path: str | Path, estimator: object, config: ReplayConfig | None 
                 frame = pipeline.infer(window)
                 result.predictions += 1
                 result.events += len(window.events)
-                stamp = FrameWindows.frame_stamp(window) if windower is not None else frame.stamp_ns
+                stamp = FrameWindows.frame_stamp(window) if frame_sync else frame.stamp_ns
                 scorer.add(matcher.add_prediction(stamp, frame.depth_m))
 
         for item in bag.stream():
@@ -176,7 +172,7 @@ def replay_bag(path: str | Path, estimator: object, config: ReplayConfig | None 
             else:
                 infer(windows_of(item.raw))
         else:
-            infer(pipeline.flush() if windower is None else windower.flush())
+            infer(pipeline.flush())
     scorer.add(matcher.finish())
 
     result.frames_scored = scorer.count
@@ -186,8 +182,8 @@ def replay_bag(path: str | Path, estimator: object, config: ReplayConfig | None 
     result.metrics = {f: acc.result() for f, acc in scorer.accs.items()}
     counters = pipeline.counters()
     result.pipeline = {k: v for k, v in asdict(counters).items() if isinstance(v, int | dict)}
-    if cfg.sync == "fixed":
-        result.decode_errors = counters.decode_errors
+    result.messages = counters.messages
+    result.decode_errors = counters.decode_errors
     result.predictions_kept = scorer.kept
     result.wall_s = time.perf_counter() - t0
     log.info(

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import stat
 from pathlib import Path
 
 import pytest
@@ -95,6 +97,17 @@ def test_round_trip_keeps_weights_config_encoding_and_provenance(tmp_path):
     assert {k: loaded.meta[k] for k in meta} == meta
     assert {"git_sha", "torch_version", "weights_sha256"} <= loaded.meta.keys()
     assert not list(path.parent.glob(".*.tmp"))
+
+
+def test_saved_checkpoint_gets_the_umask_mode_not_the_temp_file_mode(tmp_path):
+    """The atomic temp-file step must not leave shipped checkpoints owner-only."""
+    old = os.umask(0o022)
+    try:
+        path = tmp_path / "shared.pth"
+        save_checkpoint(path, _net(6))
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o644
 
 
 def test_our_layout_is_readable_as_an_official_compressed_checkpoint(tmp_path):
