@@ -17,7 +17,7 @@ import numpy as np
 from e2depth_ros.errors import DecodeError
 from msg_adapters.payload import PayloadDecoderBase
 from msg_adapters.tokens import (
-    as_event_columns,
+    PAYLOAD_MASK,
     as_words,
     changed,
     codes,
@@ -27,7 +27,8 @@ from msg_adapters.tokens import (
     interleave,
     last_or,
     last_value,
-    lookup,
+    sign,
+    table,
     vector_events,
 )
 
@@ -106,52 +107,58 @@ class Evt3Decoder(PayloadDecoderBase):
             head = code[:start]
             head[(head != TIME_HIGH) & (head != TIME_LOW)] = CONTINUED_4
         self.has_valid_time = found
-        x, y, t, p = in_chunks(words, self._decode_words, code)
-        t *= NS_PER_US
-        return x, y, t, p
+        return in_chunks(words, self._decode_words, code)
 
-    def _decode_words(self, code: np.ndarray, val: np.ndarray) -> tuple[np.ndarray, ...]:
-        """(x u16, y u16, t µs, p ±1) of a run of words (words before the first valid time already neutralised)."""
+    def _decode_words(self, code: np.ndarray, words: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(x u16, y u16, t i64 ns, p i8 ±1) of a run of words (words before the first valid time already neutralised).
+
+        Times are looked up in ns tables (the µs scale folded into the table
+        entries), so no pass over the events rescales them.
+        """
+        if ((code >= VECT_BASE_X) & (code <= VECT_8)).any():
+            token, x, p = self._with_vectors(code, words & PAYLOAD_MASK)
+        else:
+            token = np.flatnonzero(code == ADDR_X)
+            single = np.take(words, token)
+            x, p = single & COORD_MASK, sign(single, POLARITY_BIT)
+        n_y, n_high, n_low = counts_at(code, (ADDR_Y, TIME_HIGH, TIME_LOW), token)
+        ys = table(self.y, np.compress(code == ADDR_Y, words) & COORD_MASK)
+        highs = table(self.time_high, self._high_times(np.compress(code == TIME_HIGH, words) & PAYLOAD_MASK))
+        lows = table(self.time_low, np.compress(code == TIME_LOW, words) & PAYLOAD_MASK)
+        self.y, self.time_high, self.time_low = int(ys[-1]), int(highs[-1]), int(lows[-1])
+        # high entries have their low 12 bits clear, so high | low == high + low
+        t = np.take(highs * NS_PER_US, n_high)
+        t += np.take(lows.astype(np.int64) * NS_PER_US, n_low)
+        return x, np.take(ys, n_y), t, p
+
+    def _with_vectors(self, code: np.ndarray, val: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(token, x u16, p i8) of the ADDR_X, VECT_12 and VECT_8 events in token order; updates base x, polarity."""
         n = int(code.shape[0])
-        highs = self._high_times(np.compress(code == TIME_HIGH, val))
-        lows = np.compress(code == TIME_LOW, val)
         single = np.flatnonzero(code == ADDR_X)
         is_base = code == VECT_BASE_X
         bases = np.compress(is_base, val)
-        is_vec12, is_vec8 = code == VECT_12, code == VECT_8
-        if is_vec12.any() or is_vec8.any():
-            advance = np.zeros(n, np.int64)
-            advance[is_vec12] = 12
-            advance[is_vec8] = 8
-            vpos = np.flatnonzero(advance)
-            masks = np.where(advance[vpos] == 12, val[vpos], val[vpos] & 0xFF)
-            # base x at a vector word = last VECT_BASE_X (or carried) + the advances since it
-            cadv = np.cumsum(advance)
-            ref = (bases & COORD_MASK).astype(np.int64) - cadv[is_base]
-            base = last_value(is_base, ref, self.base_x, vpos) + cadv[vpos] - advance[vpos]
-            vpol = last_value(is_base, bases >> POLARITY_BIT, self.polarity, vpos)
-            row, bit, rank, count = vector_events(masks, 12)
-            slot_s, slot_v = emit_order(single, vpos, count, row, rank, n)
-            token = np.empty(slot_s.size + slot_v.size, np.intp)
-            x = np.empty(token.size, np.int64)
-            p = np.empty(token.size, np.int64)
-            words = np.take(val, single)
-            token[slot_s], token[slot_v] = single, vpos[row]
-            x[slot_s], x[slot_v] = words & COORD_MASK, base[row] + bit
-            p[slot_s], p[slot_v] = words >> POLARITY_BIT, vpol[row]
-            self.base_x = (last_or(ref, self.base_x) + int(cadv[-1])) & 0xFFFF
-        else:
-            words = np.take(val, single)
-            token, x, p = single, words & COORD_MASK, words >> POLARITY_BIT
-            self.base_x = last_or(bases & COORD_MASK, self.base_x)
+        advance = np.zeros(n, np.int64)
+        advance[code == VECT_12] = 12
+        advance[code == VECT_8] = 8
+        vpos = np.flatnonzero(advance)
+        masks = np.where(advance[vpos] == 12, val[vpos], val[vpos] & 0xFF)
+        # base x at a vector word = last VECT_BASE_X (or carried) + the advances since it
+        cadv = np.cumsum(advance)
+        ref = (bases & COORD_MASK).astype(np.int64) - cadv[is_base]
+        base = last_value(is_base, ref, self.base_x, vpos) + cadv[vpos] - advance[vpos]
+        vpol = last_value(is_base, bases >> POLARITY_BIT, self.polarity, vpos)
+        row, bit, rank, count = vector_events(masks, 12)
+        slot_s, slot_v = emit_order(single, vpos, count, row, rank, n)
+        token = np.empty(slot_s.size + slot_v.size, np.intp)
+        x = np.empty(token.size, np.uint16)  # wraps like upstream's uint16 base
+        p = np.empty(token.size, np.int8)
+        words = np.take(val, single)
+        token[slot_s], token[slot_v] = single, vpos[row]
+        x[slot_s], x[slot_v] = words & COORD_MASK, base[row] + bit
+        p[slot_s], p[slot_v] = sign(words, POLARITY_BIT), sign(vpol[row], 0)
+        self.base_x = (last_or(ref, self.base_x) + int(cadv[-1])) & 0xFFFF
         self.polarity = last_or(bases >> POLARITY_BIT, self.polarity)
-        ys = np.compress(code == ADDR_Y, val) & COORD_MASK
-        n_y, n_high, n_low = counts_at(code, (ADDR_Y, TIME_HIGH, TIME_LOW), token)
-        y = lookup(n_y, ys, self.y)
-        t_us = lookup(n_high, highs, self.time_high) | lookup(n_low, lows, self.time_low)
-        self.y, self.time_low = last_or(ys, self.y), last_or(lows, self.time_low)
-        self.time_high = last_or(highs, self.time_high)
-        return as_event_columns(x, y, t_us, p)
+        return token, x, p
 
     def _find_valid_time(self, code: np.ndarray) -> int:
         """Index after the first TIME_LOW preceded by a TIME_HIGH, or -1 if none (upstream findValidTime)."""

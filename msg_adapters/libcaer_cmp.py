@@ -14,7 +14,7 @@ import numpy as np
 
 from msg_adapters.payload import PayloadDecoderBase
 from msg_adapters.tokens import (
-    as_event_columns,
+    PAYLOAD_MASK,
     as_words,
     changed,
     counts_at,
@@ -23,8 +23,9 @@ from msg_adapters.tokens import (
     interleave,
     last_or,
     last_value,
-    lookup,
     running_count,
+    sign,
+    table,
     vector_events,
 )
 
@@ -53,6 +54,7 @@ class LibcaerCmpDecoder(PayloadDecoderBase):
         self.polarity = 0
         self._high = 0  # time words: restart at 0 in every packet
         self._low = 0
+        self._time_base = 0
 
     def decode(
         self, payload: np.ndarray, time_base: int, big_endian: bool
@@ -60,51 +62,56 @@ class LibcaerCmpDecoder(PayloadDecoderBase):
         """(x, y, t ns, p ±1) of one packet's payload (uint8 bytes)."""
         words = as_words(payload, big_endian, ENCODING)
         self._high = self._low = 0
-        x, y, t, p = in_chunks(words, self._decode_words)
-        t *= NS_PER_US
-        t += int(time_base)
-        return x, y, t, p
+        self._time_base = int(time_base)
+        return in_chunks(words, self._decode_words)
 
-    def _decode_words(self, code: np.ndarray, val: np.ndarray) -> tuple[np.ndarray, ...]:
-        """(x u16, y u16, t µs offset, p ±1) of a run of words, updating the decoder state."""
+    def _decode_words(self, code: np.ndarray, words: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(x u16, y u16, t i64 ns, p i8 ±1) of a run of words, updating the decoder state.
+
+        Times are looked up in ns tables (``time_base`` and the µs scale folded
+        into the few TIME_HIGH entries), so no pass over the events rescales them.
+        """
+        if (code >= VECT_BASE_Y).any():  # vector state words (codes 6-15 are ignored, but rarely sent)
+            token, y, p = self._with_vectors(code, words & PAYLOAD_MASK)
+        else:
+            token = np.flatnonzero(code == ADDR_Y)
+            single = np.take(words, token)
+            y, p = single & COORD_MASK, sign(single, POLARITY_BIT)
+        n_x, n_high, n_low = counts_at(code, (ADDR_X, TIME_HIGH, TIME_LOW), token)
+        xs = table(self.x, np.compress(code == ADDR_X, words) & COORD_MASK)
+        highs = table(self._high, np.compress(code == TIME_HIGH, words) & PAYLOAD_MASK)
+        lows = table(self._low, np.compress(code == TIME_LOW, words) & PAYLOAD_MASK)
+        self.x, self._high, self._low = int(xs[-1]), int(highs[-1]), int(lows[-1])
+        high_ns = (highs.astype(np.int64) << 12) * NS_PER_US + self._time_base
+        t = np.take(high_ns, n_high)
+        t += np.take(lows.astype(np.int64) * NS_PER_US, n_low)
+        return np.take(xs, n_x), y, t, p
+
+    def _with_vectors(self, code: np.ndarray, val: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(token, y u16, p i8) of the ADDR_Y and VECT_8 events in token order; updates base y and polarity."""
         n = int(code.shape[0])
         single = np.flatnonzero(code == ADDR_Y)
         is_base = code == VECT_BASE_Y
         bases = np.compress(is_base, val)
         is_v8 = code == VECT_8
-        if is_v8.any():
-            # base y at a VECT_8 = last VECT_BASE_Y (or carried) + 8 per VECT_8 since it
-            vpos = np.flatnonzero(is_v8)
-            n8 = running_count(is_v8)
-            ref = (bases & COORD_MASK).astype(np.int64) - VECT_BITS * n8[is_base]
-            base = last_value(is_base, ref, self.base_y, vpos) + VECT_BITS * (n8[vpos] - 1)
-            vpol = last_value(is_base, bases >> POLARITY_BIT, self.polarity, vpos)
-            row, bit, rank, count = vector_events(val[vpos] & 0xFF, VECT_BITS)
-            slot_s, slot_v = emit_order(single, vpos, count, row, rank, n)
-            token = np.empty(slot_s.size + slot_v.size, np.intp)
-            y = np.empty(token.size, np.int64)
-            p = np.empty(token.size, np.int64)
-            words = np.take(val, single)
-            token[slot_s], token[slot_v] = single, vpos[row]
-            y[slot_s], y[slot_v] = words & COORD_MASK, base[row] + bit
-            p[slot_s], p[slot_v] = words >> POLARITY_BIT, vpol[row]
-            self.base_y = (last_or(ref, self.base_y) + VECT_BITS * int(n8[-1])) & 0xFFFF
-        else:
-            words = np.take(val, single)
-            token, y, p = single, words & COORD_MASK, words >> POLARITY_BIT
-            self.base_y = last_or(bases & COORD_MASK, self.base_y)
+        # base y at a VECT_8 = last VECT_BASE_Y (or carried) + 8 per VECT_8 since it
+        vpos = np.flatnonzero(is_v8)
+        n8 = running_count(is_v8)
+        ref = (bases & COORD_MASK).astype(np.int64) - VECT_BITS * n8[is_base]
+        base = last_value(is_base, ref, self.base_y, vpos) + VECT_BITS * (n8[vpos] - 1)
+        vpol = last_value(is_base, bases >> POLARITY_BIT, self.polarity, vpos)
+        row, bit, rank, count = vector_events(val[vpos] & 0xFF, VECT_BITS)
+        slot_s, slot_v = emit_order(single, vpos, count, row, rank, n)
+        token = np.empty(slot_s.size + slot_v.size, np.intp)
+        y = np.empty(token.size, np.uint16)  # wraps like upstream's uint16 base
+        p = np.empty(token.size, np.int8)
+        words = np.take(val, single)
+        token[slot_s], token[slot_v] = single, vpos[row]
+        y[slot_s], y[slot_v] = words & COORD_MASK, base[row] + bit
+        p[slot_s], p[slot_v] = sign(words, POLARITY_BIT), sign(vpol[row], 0)
+        self.base_y = (last_or(ref, self.base_y) + VECT_BITS * int(n8[-1])) & 0xFFFF
         self.polarity = last_or(bases >> POLARITY_BIT, self.polarity)
-        xs, highs, lows = (
-            np.compress(code == ADDR_X, val) & COORD_MASK,
-            np.compress(code == TIME_HIGH, val),
-            np.compress(code == TIME_LOW, val),
-        )
-        n_x, n_high, n_low = counts_at(code, (ADDR_X, TIME_HIGH, TIME_LOW), token)
-        x = lookup(n_x, xs, self.x)
-        t_us = lookup(n_high, highs, self._high) << 12
-        t_us |= lookup(n_low, lows, self._low)
-        self.x, self._high, self._low = last_or(xs, self.x), last_or(highs, self._high), last_or(lows, self._low)
-        return as_event_columns(x, y, t_us, p)
+        return token, y, p
 
 
 def encode_libcaer_cmp(

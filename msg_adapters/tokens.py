@@ -17,7 +17,6 @@ import numpy as np
 from msg_adapters.payload import require_whole
 
 __all__ = [
-    "as_event_columns",
     "as_words",
     "changed",
     "codes",
@@ -30,6 +29,8 @@ __all__ = [
     "lookup",
     "running_count",
     "scan",
+    "sign",
+    "table",
     "vector_events",
 ]
 
@@ -46,27 +47,30 @@ def in_chunks(
     decode_words: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, ...]],
     code: np.ndarray | None = None,
 ) -> tuple[np.ndarray, ...]:
-    """Run a stateful ``decode_words(code, val)`` over consecutive chunks of 16-bit ``words``; concatenate.
+    """Run a stateful ``decode_words(code, words)`` over consecutive chunks of 16-bit ``words``; concatenate.
 
-    Codes and 12-bit values are split per chunk, so each part of the payload
-    is read once into cache; ``code`` may be passed when the caller already
-    computed it for the whole packet (for validation).
+    Codes are split per chunk, so each part of the payload is read once into
+    cache; ``code`` may be passed when the caller already computed it for the
+    whole packet (for validation).  The decoders mask the 12-bit payloads only
+    of the words they pick, which saves a pass over every word.
     """
     n = int(words.shape[0])
     parts = []
     for i in range(0, max(n, 1), CHUNK_WORDS):
         chunk = words[i : i + CHUNK_WORDS]
         chunk_code = codes(chunk) if code is None else code[i : i + CHUNK_WORDS]
-        parts.append(decode_words(chunk_code, chunk & PAYLOAD_MASK))
+        parts.append(decode_words(chunk_code, chunk))
     if len(parts) == 1:
         return parts[0]
     return tuple(np.concatenate(column) for column in zip(*parts, strict=True))
 
 
 def as_words(payload: np.ndarray, big_endian: bool, what: str) -> np.ndarray:
-    """The 16-bit words of ``payload`` (uint8 bytes) in the given byte order."""
+    """The 16-bit words of ``payload`` (uint8 bytes) in host order (big-endian payloads are swapped once)."""
     require_whole(payload, 2, what, "16-bit words")
-    return payload.view(">u2" if big_endian else "<u2")
+    if big_endian:
+        return payload.view(">u2").astype(np.uint16)
+    return payload.view("<u2")
 
 
 def codes(words: np.ndarray) -> np.ndarray:
@@ -103,6 +107,17 @@ def _torch_cumsum() -> Callable[[np.ndarray], np.ndarray] | None:
 
 
 _COUNT_BITS = 21  # 3 counts per int64; CHUNK_WORDS < 2^21
+_COUNT_FIELD = (1 << _COUNT_BITS) - 1
+
+
+@functools.cache
+def _count_lut(kinds: tuple[int, ...]) -> np.ndarray:
+    """Per 8-bit code, the packed int64 increment of :func:`counts_at` (cached: built once per decoder kind set)."""
+    lut = np.zeros(256, np.int64)
+    for i, kind in enumerate(kinds):
+        lut[kind] += 1 << (_COUNT_BITS * i)
+    lut.flags.writeable = False
+    return lut
 
 
 def counts_at(code: np.ndarray, kinds: tuple[int, ...], at: np.ndarray) -> list[np.ndarray]:
@@ -110,14 +125,34 @@ def counts_at(code: np.ndarray, kinds: tuple[int, ...], at: np.ndarray) -> list[
 
     The scan is the decoders' bottleneck, so the counts of all kinds are packed
     into one int64 per word (21 bits each) and accumulated in a single cumsum.
-    ``code`` must be at most :data:`CHUNK_WORDS` long.
+    ``code`` must be at most :data:`CHUNK_WORDS` long.  The last field needs no
+    mask (the counts are non-negative), which saves a pass per event.
     """
-    lut = np.zeros(256, np.int64)
-    for i, kind in enumerate(kinds):
-        lut[kind] += 1 << (_COUNT_BITS * i)
-    packed = scan(np.take(lut, code))[at]
-    field = (1 << _COUNT_BITS) - 1
-    return [(packed >> (_COUNT_BITS * i)) & field for i in range(len(kinds))]
+    packed = np.take(scan(np.take(_count_lut(kinds), code)), at)
+    counts = [(packed >> (_COUNT_BITS * i)) & _COUNT_FIELD for i in range(len(kinds) - 1)]
+    counts.append(packed >> (_COUNT_BITS * (len(kinds) - 1)))
+    return counts
+
+
+def table(initial: int, values: np.ndarray) -> np.ndarray:
+    """``[initial, *values]`` in the dtype of ``values``: entry ``k`` is the value in force after the k-th token.
+
+    Indexed with a running count from :func:`counts_at`, entry 0 is the value
+    carried over from the previous packet or chunk.
+    """
+    out = np.empty(values.shape[0] + 1, values.dtype)
+    out[0] = initial
+    out[1:] = values
+    return out
+
+
+def sign(words: np.ndarray, bit: int) -> np.ndarray:
+    """Polarity ±1 (int8) from bit ``bit`` of each word, built in int8 to keep every pass small."""
+    out = (words >> bit).astype(np.int8)
+    out &= 1
+    out <<= 1
+    out -= 1
+    return out
 
 
 def lookup(count: np.ndarray, values: np.ndarray, initial: int) -> np.ndarray:
@@ -168,19 +203,6 @@ def emit_order(
     per_token[vector_pos] = vector_count
     start = np.cumsum(per_token) - per_token
     return start[single_pos], start[vector_pos][row] + rank
-
-
-def as_event_columns(
-    x: np.ndarray, y: np.ndarray, t: np.ndarray, p: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Per-chunk outputs in the batch dtypes: u16 coordinates (wrapping like upstream's uint16), i64 time, i8 ±1.
-
-    Narrowing before the chunks are concatenated keeps the final copy small.
-    """
-    sign = p.astype(np.int8)
-    sign <<= 1
-    sign -= 1
-    return x.astype(np.uint16), y.astype(np.uint16), t.astype(np.int64, copy=False), sign
 
 
 def last_or(values: np.ndarray, default: int) -> int:

@@ -6,7 +6,8 @@ depth_node:
   ros__parameters:
     checkpoint: ""                  # empty = the shipped model in models/
     device: cpu                     # cpu, cuda, cuda:N
-    precision: fp32
+    precision: auto                 # bf16-compile on CPUs with native bf16, else fp32; see docs/node.md
+    num_threads: 1                  # one torch thread: 2 threads on 2 shared cores were slower (docs/node.md)
     events_topic: /davis/left/events
     events_type: auto
     reliability: best_effort        # both drivers publish best-effort; a reliable subscriber would get nothing

@@ -19,6 +19,7 @@ import torch
 from torch import Tensor
 
 from e2depth_ros.errors import ConfigError
+from e2depth_ros.model.calibration import calibrate_input_ranges, calibration_windows, quantize_convs, set_input_ranges
 from e2depth_ros.model.fast import FastE2DepthNet, int8_available, quantize_gates
 from e2depth_ros.model.network import E2DepthNet
 
@@ -37,6 +38,9 @@ class Backend:
 
     def prepare(self, shape: tuple[int, int, int, int]) -> None:
         """Do shape-dependent one-off work (compilation, export) for (N, B, H_pad, W_pad)."""
+
+    def calibrate(self, windows: Tensor) -> None:
+        """Fit data-dependent settings (int8 scales) to padded windows (T, N, B, H_pad, W_pad); most paths have none."""
 
 
 class EagerBackend(Backend):
@@ -70,26 +74,50 @@ class CompiledBackend(Backend):
     so a new checkpoint reuses it); :meth:`prepare` compiles, ``warmup`` calls
     it.  Zero states are passed explicitly so the first window uses the same
     graph as the others.  If compilation fails (e.g. no C++ compiler) it logs a
-    warning and runs the bf16 eager path instead.  With ``int8_gates`` the
-    ConvLSTM gate convs run in int8 (:func:`~e2depth_ros.model.fast.quantize_gates`).
+    warning and runs the bf16 eager path instead.  With ``int8="gates"`` the
+    ConvLSTM gate convs run in int8 (:func:`~e2depth_ros.model.fast.quantize_gates`,
+    dynamic scales); with ``int8="all"`` every conv but the head and the
+    prediction does, with static scales calibrated in the first :meth:`prepare`
+    on synthetic windows unless :meth:`calibrate` was given real ones
+    (:mod:`~e2depth_ros.model.calibration`).  If quantisation fails it logs a
+    warning and stays bf16.
     """
 
-    def __init__(self, model: E2DepthNet, *, device: torch.device, int8_gates: bool = False) -> None:
-        self.name = "int8-compile" if int8_gates else "bf16-compile"
+    _NAMES = {"none": "bf16-compile", "gates": "int8-compile", "all": "int8-all-compile"}
+
+    def __init__(self, model: E2DepthNet, *, device: torch.device, int8: str = "none") -> None:
+        self.name = self._NAMES[int8]
         self.device = device
         self.dtype = torch.bfloat16
         self.model = FastE2DepthNet(model).eval().cast(self.dtype, device)
-        if int8_gates:
+        if int8 == "gates":
             quantize_gates(self.model)
+        self._int8 = int8
+        self._quantized = False
         os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", str(cache_dir() / "inductor"))
         self._compiled = torch.compile(self.model, dynamic=False)
         self._zeros: dict[tuple[int, ...], list] = {}
         self._fallback: EagerBackend | None = None
         self._source = model
 
+    def calibrate(self, windows: Tensor) -> None:
+        if self._int8 != "all" or self._fallback is not None:
+            return
+        ranges = calibrate_input_ranges(self.model, windows)
+        if self._quantized:  # already compiled: the scales are graph inputs, so update them in place
+            set_input_ranges(self.model, ranges)
+            return
+        self._quantized = True
+        try:
+            quantize_convs(self.model, ranges)
+        except Exception as err:  # oneDNN raises RuntimeError on unsupported CPUs/shapes; others are bugs too
+            log.warning("int8 quantisation failed (%s: %s); staying bf16", type(err).__name__, err)
+
     def prepare(self, shape: tuple[int, int, int, int]) -> None:
         if self._fallback is not None:
             return
+        if self._int8 == "all" and not self._quantized:
+            self.calibrate(calibration_windows(shape))
         x = torch.zeros(shape, device=self.device, dtype=self.dtype).contiguous(memory_format=torch.channels_last)
         with torch.inference_mode():
             _, template = self.model(x, None)
@@ -137,7 +165,8 @@ BACKENDS: dict[str, Callable[[E2DepthNet, torch.device], Backend]] = {
     "bf16": _eager(torch.bfloat16, channels_last=True),
     "fp16": _eager(torch.float16, channels_last=True),
     "bf16-compile": lambda model, device: CompiledBackend(model, device=device),
-    "int8-compile": lambda model, device: CompiledBackend(model, device=device, int8_gates=True),
+    "int8-compile": lambda model, device: CompiledBackend(model, device=device, int8="gates"),
+    "int8-all-compile": lambda model, device: CompiledBackend(model, device=device, int8="all"),
 }
 
 
@@ -149,7 +178,7 @@ def make_backend(precision: str, model: E2DepthNet, device: torch.device) -> Bac
     if precision == "fp16" and device.type != "cuda":
         msg = f"precision 'fp16' needs a CUDA device, got {device}"
         raise ConfigError(msg)
-    if precision == "int8-compile" and (device.type != "cpu" or not int8_available()):
-        msg = f"precision 'int8-compile' needs a CPU with oneDNN int8 support, got {device}"
+    if precision.startswith("int8") and (device.type != "cpu" or not int8_available()):
+        msg = f"precision {precision!r} needs a CPU with oneDNN int8 support, got {device}"
         raise ConfigError(msg)
     return BACKENDS[precision](model, device)

@@ -90,6 +90,23 @@ class DepthEstimator:
             self.step(voxel)
         self.reset()
 
+    def calibrate(self, voxels: np.ndarray | Tensor) -> None:
+        """Fit the path's data-dependent settings (``int8-all-compile`` scales) to real windows, in time order.
+
+        ``voxels`` is (T, B, H, W) or (T, N, B, H, W).  Call before :meth:`warmup`
+        (else synthetic windows are used there) or any time later; other
+        precisions ignore it.  The recurrent state is left untouched.
+        """
+        x = voxels if isinstance(voxels, Tensor) else torch.from_numpy(np.asarray(voxels))
+        if x.ndim == 4:
+            x = x.unsqueeze(1)
+        if x.ndim != 5 or x.shape[0] == 0:
+            msg = f"calibration voxels must be (T, B, H, W) or (T, N, B, H, W), got {tuple(x.shape)}"
+            raise ConfigError(msg)
+        windows = [self._as_tensor(window) for window in x]
+        crop = CropParameters(windows[0].shape[-2], windows[0].shape[-1], self.config.num_encoders)
+        self._backend.calibrate(torch.stack([crop.pad(window) for window in windows]))
+
     def step(self, voxel: np.ndarray | Tensor) -> tuple[np.ndarray, np.ndarray]:
         """One window: voxel (B, H, W) or (N, B, H, W) -> (log_depth, depth_m), (H, W) or (N, H, W) float32.
 

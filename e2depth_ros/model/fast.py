@@ -5,7 +5,9 @@ The ConvLSTM's gate nonlinearities and cell update are written as one
 expression so that inductor fuses them into a single pass over the gate
 tensor, and the cell state is kept in fp32 even with bf16 weights (``fp32_cell``;
 off for the eager path, where unfused fp32 elementwise ops cost more than they
-save), so that rounding does not accumulate in the state over many windows.  The 1x1
+save), so that rounding does not accumulate in the state over many windows (with
+``fp32_cell`` tanh is also written through sigmoid, which compiles to faster CPU
+loops).  The 1x1
 prediction conv and the sigmoid also stay fp32 (they cost nothing): a bf16
 output would quantise log depth in steps of 2^-8, i.e. up to 0.7% of the
 metric depth near 80 m.  Every other block is the reference module.
@@ -14,6 +16,8 @@ metric depth near 80 m.  Every other block is the reference module.
 the network's multiply-adds) for oneDNN int8 ones (AMX-INT8 / VNNI): weights
 int8 per output channel, the ``cat([x, h])`` input quantised per tensor and per
 step (dynamic scale = max |value| / 127, zero point 128), output bf16.
+:class:`StaticInt8Conv2d` is the strided, statically calibrated variant used by
+:mod:`e2depth_ros.model.calibration` to put every inner convolution in int8.
 """
 
 from __future__ import annotations
@@ -27,7 +31,15 @@ from torch import Tensor, nn
 from e2depth_ros.model.layers import ConvLSTM
 from e2depth_ros.model.network import E2DepthNet
 
-__all__ = ["FastConvLSTM", "FastE2DepthNet", "Fp32Prediction", "Int8Conv2d", "int8_available", "quantize_gates"]
+__all__ = [
+    "FastConvLSTM",
+    "FastE2DepthNet",
+    "Fp32Prediction",
+    "Int8Conv2d",
+    "StaticInt8Conv2d",
+    "int8_available",
+    "quantize_gates",
+]
 
 
 class FastConvLSTM(nn.Module):
@@ -48,9 +60,16 @@ class FastConvLSTM(nn.Module):
             prev_h, prev_c = state
         gates = self.Gates(torch.cat((x, prev_h), 1)).to(cell_dtype)
         in_gate, forget_gate, out_gate, cell_gate = gates.chunk(4, 1)
-        cell = torch.sigmoid(forget_gate) * prev_c + torch.sigmoid(in_gate) * torch.tanh(cell_gate)
-        hidden = (torch.sigmoid(out_gate) * torch.tanh(cell)).to(x.dtype)
+        tanh = _tanh_by_sigmoid if self.fp32_cell else torch.tanh
+        cell = torch.sigmoid(forget_gate) * prev_c + torch.sigmoid(in_gate) * tanh(cell_gate)
+        hidden = (torch.sigmoid(out_gate) * tanh(cell)).to(x.dtype)
         return hidden, cell
+
+
+def _tanh_by_sigmoid(x: Tensor) -> Tensor:
+    """tanh(x) = 2 sigmoid(2x) - 1: one exp and a division, which inductor's CPU loops run
+    1.8x faster than its vectorised tanh (4.0 vs 7.2 ms for the largest cell update); error ~1e-7."""
+    return 2.0 * torch.sigmoid(2.0 * x) - 1.0
 
 
 class Fp32Prediction(nn.Module):
@@ -89,24 +108,29 @@ class FastE2DepthNet(nn.Module):
         return self.unetrecurrent(x, states)
 
 
-#: packed oneDNN weights by id; opaque tensors cannot enter a compiled graph, ids can.
-_PACKED: dict[int, tuple[Tensor, Tensor, Tensor, Tensor, list[int]]] = {}
+#: packed oneDNN weights by id: (packed, weight scales, weight zero points, bias, stride, padding, kernel size).
+_PACKED: dict[int, tuple[Tensor, Tensor, Tensor, Tensor, list[int], list[int], int]] = {}
 
 
 @torch.library.custom_op("e2depth::int8_conv2d", mutates_args=())
 def _int8_conv2d(qx: Tensor, scale: Tensor, key: int, out_channels: int) -> Tensor:
-    """Stride-1 conv of the uint8 input ``qx`` (zero point 128, ``scale``) with the packed ``_PACKED[key]``."""
-    packed, weight_scale, weight_zero_point, bias, padding = _PACKED[key]
+    """Conv of the uint8 input ``qx`` (zero point 128, ``scale``) with the packed ``_PACKED[key]``."""
+    packed, weight_scale, weight_zero_point, bias, stride, padding, _ = _PACKED[key]
     return torch.ops.onednn.qconv2d_pointwise.tensor(
         qx, scale, torch.tensor(128), packed, weight_scale, weight_zero_point, bias,
-        [1, 1], padding, [1, 1], 1, 1.0, 0, torch.bfloat16, "none", [], "",
+        stride, padding, [1, 1], 1, 1.0, 0, torch.bfloat16, "none", [], "",
     )  # fmt: skip
 
 
 @_int8_conv2d.register_fake
 def _(qx: Tensor, scale: Tensor, key: int, out_channels: int) -> Tensor:
-    n, _, h, w = qx.shape  # "same" convolutions only (see Int8Conv2d)
-    return qx.new_empty((n, out_channels, h, w), dtype=torch.bfloat16).contiguous(memory_format=torch.channels_last)
+    _, _, _, _, stride, padding, kernel = _PACKED[key]
+    n, _, h, w = qx.shape
+    out_h = (h + 2 * padding[0] - kernel) // stride[0] + 1
+    out_w = (w + 2 * padding[1] - kernel) // stride[1] + 1
+    return qx.new_empty((n, out_channels, out_h, out_w), dtype=torch.bfloat16).contiguous(
+        memory_format=torch.channels_last
+    )
 
 
 class Int8Conv2d(nn.Module):
@@ -118,29 +142,60 @@ class Int8Conv2d(nn.Module):
     lives in a module-level table and the compiled graph sees a custom op.
     """
 
+    strided = False
+
     def __init__(self, conv: nn.Conv2d) -> None:
         super().__init__()
-        square = conv.kernel_size[0] == conv.kernel_size[1] == 2 * conv.padding[0] + 1 == 2 * conv.padding[1] + 1
-        if conv.stride != (1, 1) or conv.dilation != (1, 1) or conv.groups != 1 or conv.bias is None or not square:
-            msg = "int8 conv supports stride 1, dilation 1, one group, 'same' padding, with bias"
+        square = conv.kernel_size[0] == conv.kernel_size[1] and conv.padding[0] == conv.padding[1]
+        same = conv.kernel_size[0] == 2 * conv.padding[0] + 1
+        stride_ok = conv.stride[0] == conv.stride[1] if self.strided else conv.stride == (1, 1)
+        if not (square and same and stride_ok) or conv.dilation != (1, 1) or conv.groups != 1 or conv.bias is None:
+            what = "equal strides" if self.strided else "stride 1"
+            msg = f"int8 conv supports {what}, dilation 1, one group, 'same' padding, with bias"
             raise ValueError(msg)
         weight = conv.weight.detach().float().cpu()
         scale = (weight.abs().amax(dim=(1, 2, 3)) / 127.0).clamp_min(1e-12)
         qweight = torch.round(weight / scale[:, None, None, None]).clamp(-127, 127).to(torch.int8)
-        padding = list(conv.padding)
+        stride, padding = list(conv.stride), list(conv.padding)
         qweight = qweight.contiguous(memory_format=torch.channels_last)
-        packed = torch.ops.onednn.qconv_prepack(qweight, scale, 1.0, 128, [1, 1], padding, [1, 1], 1, None)
+        packed = torch.ops.onednn.qconv_prepack(qweight, scale, 1.0, 128, stride, padding, [1, 1], 1, None)
         bias = conv.bias.detach().float().cpu()
         self.out_channels = conv.out_channels
         self.key = id(self)
-        _PACKED[self.key] = (packed, scale, torch.zeros(conv.out_channels, dtype=torch.int64), bias, padding)
+        zero_points = torch.zeros(conv.out_channels, dtype=torch.int64)
+        _PACKED[self.key] = (packed, scale, zero_points, bias, stride, padding, conv.kernel_size[0])
         weakref.finalize(self, _PACKED.pop, self.key, None)
+
+    def input_scale(self, x: Tensor) -> Tensor:
+        """Dynamic per-tensor scale of this call's input."""
+        return (x.abs().amax().float() / 127.0).clamp_min(1e-8)
 
     def forward(self, x: Tensor) -> Tensor:
         # Quantisation stays outside the custom op so that a compiler fuses it with x's producer.
-        scale = (x.abs().amax().float() / 127.0).clamp_min(1e-8)
+        scale = self.input_scale(x)
         qx = (torch.round(x.float() / scale) + 128).clamp(0, 255).to(torch.uint8)
         return _int8_conv2d(qx.contiguous(memory_format=torch.channels_last), scale, self.key, self.out_channels)
+
+
+class StaticInt8Conv2d(Int8Conv2d):
+    """:class:`Int8Conv2d` with any equal stride and a fixed, calibrated input scale.
+
+    A fixed scale needs no reduction over the input, so the compiled graph
+    quantises inside the producer's loop (one pass, uint8 out); values beyond
+    the calibrated range saturate.
+    """
+
+    strided = True
+
+    def __init__(self, conv: nn.Conv2d, input_scale: float) -> None:
+        super().__init__(conv)
+        if not input_scale > 0.0:
+            msg = f"input scale must be positive, got {input_scale}"
+            raise ValueError(msg)
+        self.register_buffer("scale", torch.tensor(float(input_scale)))
+
+    def input_scale(self, x: Tensor) -> Tensor:
+        return self.scale
 
 
 def int8_available() -> bool:

@@ -38,6 +38,7 @@ from e2depth_ros.node.camera_info import camera_info_for, load_camera_info
 from e2depth_ros.node.image_conversion import colorize_log_depth, depth_image, header, mask_invalid, rgb_image
 from e2depth_ros.node.inference_worker import InferenceWorker
 from e2depth_ros.node.parameters import DVS_EVENT_ARRAY, EVENT_PACKET, PARAMETERS, NodeConfig, read_config
+from e2depth_ros.node.precision import AUTO, resolve_precision
 from e2depth_ros.node.qos import events_qos, output_qos
 from e2depth_ros.node.stats import Timings, diagnostic_status, log_line, stats_dict, stats_json
 from e2depth_ros.pipeline import DepthPipeline
@@ -120,7 +121,10 @@ def load_estimator(cfg: NodeConfig, logger: RcutilsLogger) -> DepthEstimator:
     if model.num_bins != cfg.num_bins:
         msg = f"parameter num_bins = {cfg.num_bins} does not match the checkpoint's {model.num_bins} input bins"
         raise ConfigError(msg)
-    return DepthEstimator(model, device=cfg.device, precision=cfg.precision, encoding=encoding)
+    precision = resolve_precision(cfg.precision, cfg.device)
+    if cfg.precision == AUTO:
+        logger.info(f"precision auto: running {precision} on {cfg.device}")
+    return DepthEstimator(model, device=cfg.device, precision=precision, encoding=encoding)
 
 
 class DepthNode(Node):

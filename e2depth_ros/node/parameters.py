@@ -19,8 +19,8 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 
 from e2depth_ros.depth_encoding import DEFAULT_ALPHA, DEFAULT_MAX_DEPTH_M
 from e2depth_ros.errors import ConfigError
-from e2depth_ros.model.backends import BACKENDS
 from e2depth_ros.node.inference_worker import BACKLOG_POLICIES
+from e2depth_ros.node.precision import PRECISION_CHOICES
 from e2depth_ros.node.qos import DEFAULT_EVENTS_DEPTH, RELIABILITY
 
 if TYPE_CHECKING:
@@ -73,7 +73,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("checkpoint", "", "E2Depth checkpoint (.pth.tar, official layouts included); empty = the shipped model"),
     ParamSpec("allow_random_weights", False, "demo only: run random weights when no checkpoint is found"),
     ParamSpec("device", "cpu", "torch device: cpu, cuda or cuda:N"),
-    ParamSpec("precision", "fp32", "inference precision", choices=tuple(BACKENDS)),
+    ParamSpec("precision", "fp32", "inference precision; auto = fastest faithful path", choices=PRECISION_CHOICES),
     ParamSpec("num_threads", 0, "torch CPU threads for inference; 0 = torch default", low=0, high=1024),
     ParamSpec("window_ms", 50.0, "window duration in event time (ms); one depth image per window", low=0.1, high=1e4),
     ParamSpec("num_bins", 5, "temporal bins of the voxel grid; must match the checkpoint", low=1, high=64),

@@ -1,0 +1,78 @@
+"""``precision: auto``: the documented rule, the parameter, and the estimator the node builds from it."""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import replace
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+
+from e2depth_ros.errors import ConfigError
+from e2depth_ros.model.backends import BACKENDS
+from e2depth_ros.node import precision
+from e2depth_ros.node.depth_node import load_estimator
+from e2depth_ros.node.parameters import read_config
+from e2depth_ros.node.precision import AUTO, PRECISION_CHOICES, resolve_precision
+
+
+@pytest.fixture
+def node_config():
+    """``read_config`` of a bare node given ``-p`` overrides."""
+    context = Context()
+    rclpy.init(context=context, domain_id=0)
+    nodes: list[Node] = []
+
+    def make(*params: str):
+        args = [x for p in params for x in ("-p", p)]
+        node = Node("depth_node", context=context, cli_args=["--ros-args", *args], start_parameter_services=False)
+        nodes.append(node)
+        return read_config(node)
+
+    yield make
+    for node in nodes:
+        node.destroy_node()
+    rclpy.try_shutdown(context=context)
+
+
+@pytest.mark.parametrize("name", list(BACKENDS))
+def test_an_explicit_precision_is_kept(name):
+    assert resolve_precision(name, "cpu") == name
+    assert resolve_precision(name, "cuda:1") == name
+
+
+def test_an_unknown_precision_is_a_config_error():
+    with pytest.raises(ConfigError, match="precision 'int4' is not one of auto, fp32"):
+        resolve_precision("int4", "cpu")
+
+
+@pytest.mark.parametrize(("native_bf16", "expected"), [(True, "bf16-compile"), (False, "fp32")])
+def test_auto_on_cpu_follows_native_bf16(monkeypatch, native_bf16, expected):
+    monkeypatch.setattr(precision, "cpu_has_native_bf16", lambda: native_bf16)
+    assert resolve_precision(AUTO, "cpu") == expected
+
+
+def test_auto_on_cuda_is_the_fp32_reference(monkeypatch):
+    monkeypatch.setattr(precision, "cpu_has_native_bf16", lambda: True)
+    assert resolve_precision(AUTO, "cuda") == resolve_precision(AUTO, "cuda:0") == "fp32"
+
+
+def test_auto_never_picks_int8():
+    assert resolve_precision(AUTO, "cpu") in ("bf16-compile", "fp32")
+    assert isinstance(precision.cpu_has_native_bf16(), bool)
+
+
+def test_the_parameter_accepts_auto_and_keeps_fp32_as_default(node_config):
+    assert node_config().precision == "fp32"
+    assert node_config("precision:=auto").precision == AUTO
+    assert PRECISION_CHOICES[0] == AUTO and set(PRECISION_CHOICES[1:]) == set(BACKENDS)
+
+
+@pytest.mark.parametrize(("native_bf16", "expected"), [(True, "bf16-compile"), (False, "fp32")])
+def test_load_estimator_resolves_auto(monkeypatch, node_config, tiny_checkpoint, native_bf16, expected):
+    monkeypatch.setattr(precision, "cpu_has_native_bf16", lambda: native_bf16)
+    cfg = replace(node_config("precision:=auto"), checkpoint=str(tiny_checkpoint))
+    estimator = load_estimator(cfg, logging.getLogger("test"))
+    assert estimator.precision == expected
