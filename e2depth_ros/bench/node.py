@@ -83,6 +83,7 @@ def official_precision(device: str) -> str:
     where oneDNN int8 exists (the fastest path of ``e2depth bench --only model``;
     its accuracy caveat concerns trained weights, and these are random), else the
     node's ``auto`` rule (:func:`e2depth_ros.node.precision.resolve_precision`).
+    Paths with calibrated int8 scales are not candidates: the node does not calibrate.
     """
     from e2depth_ros.model.backends import BACKENDS
     from e2depth_ros.model.fast import int8_available

@@ -146,7 +146,9 @@ class DepthEstimator:
             msg = f"voxel grid must be (B, H, W) or (N, B, H, W) with B = {self.num_bins} bins, got {tuple(x.shape)}"
             raise ConfigError(msg)
         x = x.detach().to("cpu", torch.float32)
-        if not bool(torch.isfinite(x).all()):
+        # A finite sum proves every value finite in one cheap pass (the full check cost ~1 ms a
+        # window at 346x260); only a non-finite sum, e.g. an overflow, needs the element-wise check.
+        if not bool(torch.isfinite(x.sum())) and not bool(torch.isfinite(x).all()):
             msg = "voxel grid contains NaN or infinite values"
             raise ConfigError(msg)
         return x

@@ -58,7 +58,10 @@ class FastConvLSTM(nn.Module):
             prev_c = torch.zeros_like(x, dtype=cell_dtype)
         else:
             prev_h, prev_c = state
-        gates = self.Gates(torch.cat((x, prev_h), 1)).to(cell_dtype)
+        if isinstance(self.Gates, Int8Conv2d):
+            gates = self.Gates.forward_cat((x, prev_h)).to(cell_dtype)
+        else:
+            gates = self.Gates(torch.cat((x, prev_h), 1)).to(cell_dtype)
         in_gate, forget_gate, out_gate, cell_gate = gates.chunk(4, 1)
         tanh = _tanh_by_sigmoid if self.fp32_cell else torch.tanh
         cell = torch.sigmoid(forget_gate) * prev_c + torch.sigmoid(in_gate) * tanh(cell_gate)
@@ -166,14 +169,25 @@ class Int8Conv2d(nn.Module):
         _PACKED[self.key] = (packed, scale, zero_points, bias, stride, padding, conv.kernel_size[0])
         weakref.finalize(self, _PACKED.pop, self.key, None)
 
-    def input_scale(self, x: Tensor) -> Tensor:
-        """Dynamic per-tensor scale of this call's input."""
-        return (x.abs().amax().float() / 127.0).clamp_min(1e-8)
+    def input_scale(self, parts: tuple[Tensor, ...]) -> Tensor:
+        """Dynamic per-tensor scale of this call's input (the concatenation of ``parts``)."""
+        amax = parts[0].abs().amax() if len(parts) == 1 else torch.stack([p.abs().amax() for p in parts]).amax()
+        return (amax.float() / 127.0).clamp_min(1e-8)
 
     def forward(self, x: Tensor) -> Tensor:
-        # Quantisation stays outside the custom op so that a compiler fuses it with x's producer.
-        scale = self.input_scale(x)
-        qx = (torch.round(x.float() / scale) + 128).clamp(0, 255).to(torch.uint8)
+        return self.forward_cat((x,))
+
+    def forward_cat(self, parts: tuple[Tensor, ...]) -> Tensor:
+        """Conv of ``cat(parts, 1)`` with one scale for all parts.
+
+        Each part is quantised on its own and the uint8 parts are concatenated,
+        so a compiler writes them straight from their producers' loops into the
+        uint8 buffer instead of first materialising a float concatenation.
+        Quantisation stays outside the custom op for the same reason.
+        """
+        scale = self.input_scale(parts)
+        quantized = [(torch.round(part.float() / scale) + 128).clamp(0, 255).to(torch.uint8) for part in parts]
+        qx = quantized[0] if len(quantized) == 1 else torch.cat(quantized, 1)
         return _int8_conv2d(qx.contiguous(memory_format=torch.channels_last), scale, self.key, self.out_channels)
 
 
@@ -194,7 +208,7 @@ class StaticInt8Conv2d(Int8Conv2d):
             raise ValueError(msg)
         self.register_buffer("scale", torch.tensor(float(input_scale)))
 
-    def input_scale(self, x: Tensor) -> Tensor:
+    def input_scale(self, parts: tuple[Tensor, ...]) -> Tensor:
         return self.scale
 
 

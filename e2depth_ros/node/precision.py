@@ -12,8 +12,9 @@ best depends on the machine, so ``auto`` decides at startup:
   (its own fallback to bf16 eager applies when no C++ compiler is found);
 - any other CPU: ``fp32`` (emulated bf16 would be slower than fp32).
 
-``int8-compile`` is never chosen automatically: its accuracy was only checked on
-random weights (see the caveat in ``docs/model.md``), so it stays opt-in.
+The int8 paths are never chosen automatically: ``int8-compile``'s accuracy was only
+checked on random weights (see the caveat in ``docs/model.md``), and calibrated int8
+paths need data the node does not have, so they stay opt-in.
 The parameter default stays ``fp32`` so that the node and ``e2depth replay``
 give the same depth unless a deployment opts in (``params/*.yaml`` do).
 """

@@ -163,6 +163,16 @@ def test_bad_voxels_are_config_errors(voxel, match):
         DepthEstimator(_net()).step(voxel)
 
 
+def test_finite_check_sees_a_single_inf_and_accepts_an_overflowing_sum():
+    voxel = np.zeros((5, 16, 16), np.float32)
+    voxel[2, 3, 4] = -np.inf
+    with pytest.raises(ConfigError, match="NaN or infinite"):
+        DepthEstimator(_net()).step(voxel)
+    huge = np.full((5, 16, 16), np.finfo(np.float32).max, np.float32)  # finite, but its sum is inf
+    _, depth_m = DepthEstimator(_net()).step(huge)
+    assert np.isfinite(depth_m).all()
+
+
 def test_bad_precision_and_device():
     with pytest.raises(ConfigError, match="unknown precision 'int4'"):
         DepthEstimator(_net(), precision="int4")
