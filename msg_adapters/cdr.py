@@ -34,6 +34,13 @@ ENCAPSULATION_SIZE = 4
 NS_PER_S = 1_000_000_000
 
 
+#: compiled scalar formats per byte order (``struct.unpack_from`` with a format string re-parses its cache key)
+_FORMATS = ("B", "I", "i", "Q", "iI", "II", "III", "QQ")
+_LE_STRUCTS = {fmt: struct.Struct("<" + fmt) for fmt in _FORMATS}
+_BE_STRUCTS = {fmt: struct.Struct(">" + fmt) for fmt in _FORMATS}
+_SIZES = {"B": 1, "I": 4, "i": 4, "Q": 8}
+
+
 def as_buffer(raw: bytes | bytearray | memoryview | np.ndarray) -> np.ndarray:
     """View ``raw`` as a 1-D uint8 array without copying (contiguous inputs only)."""
     if isinstance(raw, np.ndarray):
@@ -67,17 +74,20 @@ class CdrReader:
 
     def __init__(self, raw: bytes | bytearray | memoryview | np.ndarray, what: str) -> None:
         self.buf = as_buffer(raw)
+        # scalars and strings are read through a memoryview: far cheaper per field than numpy indexing
+        self._mem = memoryview(self.buf)
         self.what = what
         self.size = int(self.buf.shape[0])
         if self.size < ENCAPSULATION_SIZE:
             msg = f"{what}: {self.size} bytes is shorter than the 4-byte CDR encapsulation header"
             raise DecodeError(msg)
-        kind = (int(self.buf[0]) << 8) | int(self.buf[1])
+        kind = (self._mem[0] << 8) | self._mem[1]
         if kind not in (CDR_BE, CDR_LE):
             msg = f"{what}: unsupported CDR encapsulation 0x{kind:04x} (only plain CDR_LE/CDR_BE)"
             raise DecodeError(msg)
         self.little = kind == CDR_LE
         self.order = "<" if self.little else ">"
+        self._structs = _LE_STRUCTS if self.little else _BE_STRUCTS
         self.pos = ENCAPSULATION_SIZE
 
     @property
@@ -101,9 +111,24 @@ class CdrReader:
     def _scalar(self, fmt: str, size: int, field: str) -> int:
         self.align(size)
         self.need(size, field)
-        (value,) = struct.unpack_from(self.order + fmt, self.buf, self.pos)
+        (value,) = self._structs[fmt].unpack_from(self._mem, self.pos)
         self.pos += size
         return value
+
+    def scalars(self, fmt: str, fields: tuple[str, ...]) -> tuple[int, ...]:
+        """Consecutive scalars of one size (e.g. ``"II"``) in a single unpack, the per-field cost of a header.
+
+        Same-size fields need no padding between them.  When the buffer is too
+        short, the fields are read one by one, so the error names the exact field.
+        """
+        size = _SIZES[fmt[0]]
+        self.align(size)
+        total = size * len(fmt)
+        if self.pos + total > self.size:
+            return tuple(self._scalar(code, size, field) for code, field in zip(fmt, fields, strict=True))
+        values = self._structs[fmt].unpack_from(self._mem, self.pos)
+        self.pos += total
+        return values
 
     def u8(self, field: str = "u8") -> int:
         return self._scalar("B", 1, field)
@@ -121,7 +146,7 @@ class CdrReader:
         """A CDR string: u32 length including the NUL, the bytes, the NUL."""
         length = self.u32(f"{field} length")
         self.need(length, field)
-        data = bytes(self.buf[self.pos : self.pos + length])
+        data = bytes(self._mem[self.pos : self.pos + length])
         self.pos += length
         if length and data[-1] != 0:
             msg = f"{self.what}: {field} of length {length} is not NUL-terminated (lying length?)"
@@ -129,8 +154,7 @@ class CdrReader:
         return data[:-1].decode("utf-8", errors="replace")
 
     def stamp_ns(self) -> int:
-        sec = self.i32("header.stamp.sec")
-        nsec = self.u32("header.stamp.nanosec")
+        sec, nsec = self.scalars("iI", ("header.stamp.sec", "header.stamp.nanosec"))
         return sec * NS_PER_S + nsec
 
     def header(self) -> tuple[int, str]:

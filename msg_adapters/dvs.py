@@ -12,6 +12,8 @@ which needs no padding copy and never reads past the last byte.
 
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 
 from e2depth_ros.errors import DecodeError
@@ -53,6 +55,24 @@ def _field(buf: np.ndarray, order: str, name: str, offset: int, count: int, stri
     return np.ndarray((count,), dtype=dtype, buffer=buf, offset=offset, strides=(stride,))
 
 
+def _later_dtype(order: str) -> np.dtype:
+    """One later event as a record; itemsize 15 (no trailing pad) so the last event ends the buffer exactly."""
+    fields = {k: (order + _FIELD_TYPES[k], off) for k, off in LATER_EVENT_OFFSETS.items()}
+    return np.dtype(
+        {
+            "names": list(fields),
+            "formats": [f for f, _ in fields.values()],
+            "offsets": [o for _, o in fields.values()],
+            "itemsize": LAST_EVENT_SIZE,
+        }
+    )
+
+
+#: per byte order: the record dtype of events 1..N-1 and the struct of event 0 (built once, not per message)
+_LATER_DTYPES = {order: _later_dtype(order) for order in "<>"}
+_FIRST_STRUCTS = {order: struct.Struct(order + "HHiIB") for order in "<>"}
+
+
 def decode_fields(
     buf: np.ndarray, order: str, start: int, n: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -60,25 +80,24 @@ def decode_fields(
     x = np.empty(n, np.uint16)
     y = np.empty(n, np.uint16)
     t = np.empty(n, np.int64)
-    pol = np.empty(n, np.uint8)
-    first = {k: _field(buf, order, k, start + off, 1, 1)[0] for k, off in FIRST_EVENT_OFFSETS.items()}
-    x[0], y[0], pol[0] = first["x"], first["y"], first["polarity"]
-    t[0] = int(first["sec"]) * NS_PER_S + int(first["nsec"])
+    on = np.empty(n, bool)
+    x0, y0, sec0, nsec0, pol0 = _FIRST_STRUCTS[order].unpack_from(buf, start)
+    x[0], y[0], t[0], on[0] = x0, y0, sec0 * NS_PER_S + nsec0, pol0 != 0
     if n > 1:
-        base = start + FIRST_EVENT_SIZE
-        views = {
-            k: _field(buf, order, k, base + off, n - 1, LATER_EVENT_STRIDE) for k, off in LATER_EVENT_OFFSETS.items()
-        }
+        events = np.ndarray(
+            (n - 1,), _LATER_DTYPES[order], buffer=buf, offset=start + FIRST_EVENT_SIZE, strides=(LATER_EVENT_STRIDE,)
+        )
+        ex, ey, sec, nsec, pol = (events[k] for k in LATER_EVENT_OFFSETS)
         # chunked so that the five strided passes over each part of the buffer hit the cache
         for lo in range(0, n - 1, CHUNK_EVENTS):
             hi = min(lo + CHUNK_EVENTS, n - 1)
-            x[1 + lo : 1 + hi] = views["x"][lo:hi]
-            y[1 + lo : 1 + hi] = views["y"][lo:hi]
-            pol[1 + lo : 1 + hi] = views["polarity"][lo:hi]
+            x[1 + lo : 1 + hi] = ex[lo:hi]
+            y[1 + lo : 1 + hi] = ey[lo:hi]
+            np.not_equal(pol[lo:hi], 0, out=on[1 + lo : 1 + hi])
             rest = t[1 + lo : 1 + hi]
-            np.multiply(views["sec"][lo:hi], np.int64(NS_PER_S), out=rest)
-            np.add(rest, views["nsec"][lo:hi], out=rest)
-    p = np.not_equal(pol, 0).view(np.int8)
+            np.multiply(sec[lo:hi], np.int64(NS_PER_S), out=rest)
+            np.add(rest, nsec[lo:hi], out=rest)
+    p = on.view(np.int8)
     p <<= 1
     p -= 1
     return x, y, t, p
@@ -93,9 +112,7 @@ def decode_event_array(raw: bytes | memoryview | np.ndarray) -> EventBatch:
     """
     reader = CdrReader(raw, TYPE_NAME)
     stamp_ns, frame_id = reader.header()
-    height = reader.u32("height")
-    width = reader.u32("width")
-    n = reader.u32("events count")
+    height, width, n = reader.scalars("III", ("height", "width", "events count"))
     need = events_nbytes(n)
     if need > reader.remaining:
         msg = (

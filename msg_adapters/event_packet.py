@@ -75,10 +75,8 @@ def read_packet(raw: bytes | memoryview | np.ndarray) -> Packet:
     """Parse the envelope of one serialized EventPacket (bounds-checked, no payload copy)."""
     reader = CdrReader(raw, TYPE_NAME)
     stamp_ns, frame_id = reader.header()
-    height = reader.u32("height")
-    width = reader.u32("width")
-    seq = reader.u64("seq")
-    time_base = reader.u64("time_base")
+    height, width = reader.scalars("II", ("height", "width"))
+    seq, time_base = reader.scalars("QQ", ("seq", "time_base"))
     encoding = reader.string("encoding")
     is_bigendian = reader.u8("is_bigendian") != 0
     n = reader.sequence_length("events", 1)

@@ -29,6 +29,7 @@ from msg_adapters.tokens import (
     last_value,
     sign,
     table,
+    take_in_range,
     vector_events,
 )
 
@@ -67,8 +68,8 @@ ROLLOVER_SHIFT = 24
 #: larger jumps between consecutive events cannot be told from time-high jitter after a wrap
 MAX_ENCODABLE_GAP_US = (1 << ROLLOVER_SHIFT) - (ROLLOVER_MIN_DISTANCE + 1) * (1 << 12)
 NS_PER_US = 1000
-_UNKNOWN = np.ones(16, bool)
-_UNKNOWN[list(KNOWN_CODES)] = False
+#: bit c set for every code c outside KNOWN_CODES; ``(bits >> code) & 1`` flags them in one cheap vector shift
+_UNKNOWN_BITS = np.uint16(sum(1 << c for c in range(16) if c not in KNOWN_CODES))
 
 
 class Evt3Decoder(PayloadDecoderBase):
@@ -96,7 +97,7 @@ class Evt3Decoder(PayloadDecoderBase):
         start = 0 if self.has_valid_time else self._find_valid_time(code)
         found = start >= 0
         start = start if found else n
-        bad = np.take(_UNKNOWN, code[start:])
+        bad = (_UNKNOWN_BITS >> code[start:]) & 1
         if bad.any():
             i = start + int(np.argmax(bad))
             msg = f"{ENCODING}: unsupported code {int(code[i])} at word {i} of {n}"
@@ -118,18 +119,18 @@ class Evt3Decoder(PayloadDecoderBase):
         if ((code >= VECT_BASE_X) & (code <= VECT_8)).any():
             token, x, p = self._with_vectors(code, words & PAYLOAD_MASK)
         else:
-            token = np.flatnonzero(code == ADDR_X)
-            single = np.take(words, token)
+            token = (code == ADDR_X).nonzero()[0]
+            single = words.take(token)
             x, p = single & COORD_MASK, sign(single, POLARITY_BIT)
         n_y, n_high, n_low = counts_at(code, (ADDR_Y, TIME_HIGH, TIME_LOW), token)
-        ys = table(self.y, np.compress(code == ADDR_Y, words) & COORD_MASK)
-        highs = table(self.time_high, self._high_times(np.compress(code == TIME_HIGH, words) & PAYLOAD_MASK))
-        lows = table(self.time_low, np.compress(code == TIME_LOW, words) & PAYLOAD_MASK)
+        ys = table(self.y, words.compress(code == ADDR_Y) & COORD_MASK)
+        highs = table(self.time_high, self._high_times(words.compress(code == TIME_HIGH) & PAYLOAD_MASK))
+        lows = table(self.time_low, words.compress(code == TIME_LOW) & PAYLOAD_MASK)
         self.y, self.time_high, self.time_low = int(ys[-1]), int(highs[-1]), int(lows[-1])
         # high entries have their low 12 bits clear, so high | low == high + low
-        t = np.take(highs * NS_PER_US, n_high)
-        t += np.take(lows.astype(np.int64) * NS_PER_US, n_low)
-        return x, np.take(ys, n_y), t, p
+        t = take_in_range(highs * NS_PER_US, n_high)
+        t += take_in_range(np.multiply(lows, NS_PER_US, dtype=np.int64), n_low)
+        return x, take_in_range(ys, n_y), t, p
 
     def _with_vectors(self, code: np.ndarray, val: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(token, x u16, p i8) of the ADDR_X, VECT_12 and VECT_8 events in token order; updates base x, polarity."""
@@ -155,7 +156,7 @@ class Evt3Decoder(PayloadDecoderBase):
         words = np.take(val, single)
         token[slot_s], token[slot_v] = single, vpos[row]
         x[slot_s], x[slot_v] = words & COORD_MASK, base[row] + bit
-        p[slot_s], p[slot_v] = sign(words, POLARITY_BIT), sign(vpol[row], 0)
+        p[slot_s], p[slot_v] = sign(words, POLARITY_BIT), 2 * vpol[row] - 1
         self.base_x = (last_or(ref, self.base_x) + int(cadv[-1])) & 0xFFFF
         self.polarity = last_or(bases >> POLARITY_BIT, self.polarity)
         return token, x, p
@@ -177,8 +178,9 @@ class Evt3Decoder(PayloadDecoderBase):
         if h.size:
             prev[0] = (self.time_high >> 12) & 0xFFF
             prev[1:] = h[:-1]
-        wrap = (h < prev) & (prev - h > ROLLOVER_MIN_DISTANCE)
-        rollovers = (self.time_high >> ROLLOVER_SHIFT) + np.cumsum(wrap)
+        # prev - h > MIN_DISTANCE already implies h < prev (upstream tests both)
+        rollovers = np.cumsum(prev - h > ROLLOVER_MIN_DISTANCE)
+        rollovers += self.time_high >> ROLLOVER_SHIFT
         return (rollovers << ROLLOVER_SHIFT) | (h << 12)
 
 

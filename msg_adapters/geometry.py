@@ -27,10 +27,11 @@ def make_batch(
     ``t`` and ``p`` are (N,) arrays in the batch dtypes (i64, i8); ``x`` and
     ``y`` may be any integer dtype (wide ones are checked before the cast to u16).
     """
-    outside = (x >= width) | (y >= height)
-    n_out = int(np.count_nonzero(outside))
-    if n_out:
-        keep = ~outside
+    n_out = 0
+    # two max reductions are far cheaper than the masks, and events outside the sensor are rare
+    if x.size and (int(x.max()) >= width or int(y.max()) >= height):
+        keep = (x < width) & (y < height)
+        n_out = int(x.size - np.count_nonzero(keep))
         x, y, t, p = (np.compress(keep, a) for a in (x, y, t, p))
     x = x.astype(np.uint16, copy=False)
     y = y.astype(np.uint16, copy=False)

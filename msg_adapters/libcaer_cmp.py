@@ -26,6 +26,7 @@ from msg_adapters.tokens import (
     running_count,
     sign,
     table,
+    take_in_range,
     vector_events,
 )
 
@@ -74,18 +75,19 @@ class LibcaerCmpDecoder(PayloadDecoderBase):
         if (code >= VECT_BASE_Y).any():  # vector state words (codes 6-15 are ignored, but rarely sent)
             token, y, p = self._with_vectors(code, words & PAYLOAD_MASK)
         else:
-            token = np.flatnonzero(code == ADDR_Y)
-            single = np.take(words, token)
+            token = (code == ADDR_Y).nonzero()[0]
+            single = words.take(token)
             y, p = single & COORD_MASK, sign(single, POLARITY_BIT)
         n_x, n_high, n_low = counts_at(code, (ADDR_X, TIME_HIGH, TIME_LOW), token)
-        xs = table(self.x, np.compress(code == ADDR_X, words) & COORD_MASK)
-        highs = table(self._high, np.compress(code == TIME_HIGH, words) & PAYLOAD_MASK)
-        lows = table(self._low, np.compress(code == TIME_LOW, words) & PAYLOAD_MASK)
+        xs = table(self.x, words.compress(code == ADDR_X) & COORD_MASK)
+        highs = table(self._high, words.compress(code == TIME_HIGH) & PAYLOAD_MASK)
+        lows = table(self._low, words.compress(code == TIME_LOW) & PAYLOAD_MASK)
         self.x, self._high, self._low = int(xs[-1]), int(highs[-1]), int(lows[-1])
-        high_ns = (highs.astype(np.int64) << 12) * NS_PER_US + self._time_base
-        t = np.take(high_ns, n_high)
-        t += np.take(lows.astype(np.int64) * NS_PER_US, n_low)
-        return np.take(xs, n_x), y, t, p
+        high_ns = np.multiply(highs, NS_PER_US << 12, dtype=np.int64)  # (high << 12) µs in ns
+        high_ns += self._time_base
+        t = take_in_range(high_ns, n_high)
+        t += take_in_range(np.multiply(lows, NS_PER_US, dtype=np.int64), n_low)
+        return take_in_range(xs, n_x), y, t, p
 
     def _with_vectors(self, code: np.ndarray, val: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(token, y u16, p i8) of the ADDR_Y and VECT_8 events in token order; updates base y and polarity."""
@@ -108,7 +110,7 @@ class LibcaerCmpDecoder(PayloadDecoderBase):
         words = np.take(val, single)
         token[slot_s], token[slot_v] = single, vpos[row]
         y[slot_s], y[slot_v] = words & COORD_MASK, base[row] + bit
-        p[slot_s], p[slot_v] = sign(words, POLARITY_BIT), sign(vpol[row], 0)
+        p[slot_s], p[slot_v] = sign(words, POLARITY_BIT), 2 * vpol[row] - 1
         self.base_y = (last_or(ref, self.base_y) + VECT_BITS * int(n8[-1])) & 0xFFFF
         self.polarity = last_or(bases >> POLARITY_BIT, self.polarity)
         return token, y, p

@@ -31,6 +31,7 @@ __all__ = [
     "scan",
     "sign",
     "table",
+    "take_in_range",
     "vector_events",
 ]
 
@@ -39,7 +40,7 @@ PAYLOAD_MASK = 0x0FFF
 
 
 #: words decoded per step: keeps every per-word temporary cache-resident on large packets
-CHUNK_WORDS = 1 << 16
+CHUNK_WORDS = 1 << 18
 
 
 def in_chunks(
@@ -128,9 +129,11 @@ def counts_at(code: np.ndarray, kinds: tuple[int, ...], at: np.ndarray) -> list[
     ``code`` must be at most :data:`CHUNK_WORDS` long.  The last field needs no
     mask (the counts are non-negative), which saves a pass per event.
     """
-    packed = np.take(scan(np.take(_count_lut(kinds), code)), at)
-    counts = [(packed >> (_COUNT_BITS * i)) & _COUNT_FIELD for i in range(len(kinds) - 1)]
-    counts.append(packed >> (_COUNT_BITS * (len(kinds) - 1)))
+    packed = scan(_count_lut(kinds).take(code)).take(at)
+    last = len(kinds) - 1
+    counts = [packed & _COUNT_FIELD] if last else []
+    counts += [(packed >> (_COUNT_BITS * i)) & _COUNT_FIELD for i in range(1, last)]
+    counts.append(packed >> (_COUNT_BITS * last) if last else packed)
     return counts
 
 
@@ -147,12 +150,20 @@ def table(initial: int, values: np.ndarray) -> np.ndarray:
 
 
 def sign(words: np.ndarray, bit: int) -> np.ndarray:
-    """Polarity ±1 (int8) from bit ``bit`` of each word, built in int8 to keep every pass small."""
-    out = (words >> bit).astype(np.int8)
-    out &= 1
-    out <<= 1
-    out -= 1
-    return out
+    """Polarity ±1 (int8) from bit ``bit`` (>= 1) of each word: ``((w >> (bit - 1)) & 2) - 1``.
+
+    The int8 cast happens inside the last pass, so no separate conversion pass is needed.
+    """
+    return np.subtract((words >> (bit - 1)) & 2, 1, dtype=np.int8, casting="unsafe")
+
+
+def take_in_range(values: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``values[index]`` for indices that are in range by construction (running counts into a :func:`table`).
+
+    ``mode="wrap"`` skips numpy's raising bounds check, which costs about a
+    fifth of each gather; in-range indices give the same result in every mode.
+    """
+    return values.take(index, mode="wrap")
 
 
 def lookup(count: np.ndarray, values: np.ndarray, initial: int) -> np.ndarray:

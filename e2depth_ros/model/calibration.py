@@ -3,9 +3,11 @@
 oneDNN's int8 convolutions run at about twice the bf16 rate here, but a
 dynamic per-window scale costs a reduction pass over every conv input, which
 ate most of that gain.  A fixed scale per conv input lets inductor quantise
-inside the producer's loop instead.  The scales come from the largest |input|
+inside the producer's loop instead.  The scales come from the input range
 seen over a short stateful run on calibration windows, times ``margin`` so that
-moderately brighter scenes do not saturate; values beyond saturate.
+moderately brighter scenes do not saturate; values beyond saturate.  Inputs that
+were never negative (after a ReLU) get zero point 0 and all 256 levels; signed
+ones (the gates' ``cat([x, h])``) get zero point 128.
 
 The head (5 input channels: int8 is no faster there) and the fp32 prediction
 layer stay float.
@@ -21,12 +23,21 @@ from torch import Tensor, nn
 
 from e2depth_ros.model.fast import FastE2DepthNet, StaticInt8Conv2d
 
-__all__ = ["KEEP_FLOAT", "calibrate_input_ranges", "calibration_windows", "quantize_convs", "set_input_ranges"]
+__all__ = [
+    "KEEP_FLOAT",
+    "MARGIN",
+    "calibrate_input_ranges",
+    "calibration_windows",
+    "quantize_convs",
+    "set_input_ranges",
+]
 
 log = logging.getLogger(__name__)
 
 #: top-level blocks of ``UNetRecurrent`` whose convolutions stay float.
 KEEP_FLOAT = ("head", "pred")
+#: headroom over the calibrated range
+MARGIN = 2.0
 
 
 def calibration_windows(shape: tuple[int, int, int, int], steps: int = 6, seed: int = 0) -> Tensor:
@@ -53,15 +64,16 @@ def _targets(net: FastE2DepthNet) -> dict[str, nn.Module]:
     return out
 
 
-def calibrate_input_ranges(net: FastE2DepthNet, windows: Tensor) -> dict[str, float]:
-    """Largest |input| of each target conv over a stateful run of ``net`` on padded ``windows`` (T, N, B, H, W)."""
-    ranges: dict[str, float] = {}
+def calibrate_input_ranges(net: FastE2DepthNet, windows: Tensor) -> dict[str, tuple[float, float]]:
+    """(min, max) input of each target conv over a stateful run of ``net`` on padded ``windows`` (T, N, B, H, W)."""
+    ranges: dict[str, tuple[float, float]] = {}
     hooks = []
     for name, module in _targets(net).items():
-        ranges[name] = 0.0
+        ranges[name] = (0.0, 0.0)
 
         def record(_module: nn.Module, args: tuple, name: str = name) -> None:
-            ranges[name] = max(ranges[name], float(args[0].abs().amax()))
+            lo, hi = torch.aminmax(args[0])
+            ranges[name] = (min(ranges[name][0], float(lo)), max(ranges[name][1], float(hi)))
 
         hooks.append(module.register_forward_pre_hook(record))
     dtype = next(net.unetrecurrent.head.parameters()).dtype
@@ -77,25 +89,35 @@ def calibrate_input_ranges(net: FastE2DepthNet, windows: Tensor) -> dict[str, fl
     return ranges
 
 
-def _scale(amax: float, margin: float) -> float:
-    return max(amax * margin, 1e-6) / 127.0
+def _scale(value_range: tuple[float, float], zero_point: int, margin: float) -> float:
+    lo, hi = value_range
+    levels = 255.0 if zero_point == 0 else 127.0
+    return max(max(-lo, hi) * margin, 1e-6) / levels
 
 
-def quantize_convs(net: FastE2DepthNet, ranges: dict[str, float], margin: float = 2.0) -> FastE2DepthNet:
+def quantize_convs(
+    net: FastE2DepthNet, ranges: dict[str, tuple[float, float]], margin: float = MARGIN
+) -> FastE2DepthNet:
     """Replace each float target conv named in ``ranges`` by :class:`StaticInt8Conv2d`, in place (CPU only)."""
     swapped = 0
     for name, module in list(net.unetrecurrent.named_modules()):
         for child_name, child in list(module.named_children()):
             full = f"{name}.{child_name}" if name else child_name
             if type(child) is nn.Conv2d and full in ranges:
-                setattr(module, child_name, StaticInt8Conv2d(child, _scale(ranges[full], margin)))
+                zero_point = 0 if ranges[full][0] >= 0.0 else 128
+                scale = _scale(ranges[full], zero_point, margin)
+                setattr(module, child_name, StaticInt8Conv2d(child, scale, zero_point))
                 swapped += 1
     log.debug("int8: %d convolutions quantised with static input scales", swapped)
     return net
 
 
-def set_input_ranges(net: FastE2DepthNet, ranges: dict[str, float], margin: float = 2.0) -> None:
-    """Update the scales of already quantised convs in place (a compiled graph picks them up: they are inputs)."""
+def set_input_ranges(net: FastE2DepthNet, ranges: dict[str, tuple[float, float]], margin: float = MARGIN) -> None:
+    """Update the scales of already quantised convs in place (a compiled graph picks them up: they are inputs).
+
+    The zero points are packed with the weights and stay; a negative minimum
+    for a zero-point-0 input just saturates at 0.
+    """
     for name, module in _targets(net).items():
         if isinstance(module, StaticInt8Conv2d) and name in ranges:
-            module.scale.fill_(_scale(ranges[name], margin))
+            module.scale.fill_(_scale(ranges[name], module.zero_point, margin))

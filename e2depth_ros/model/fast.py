@@ -111,23 +111,24 @@ class FastE2DepthNet(nn.Module):
         return self.unetrecurrent(x, states)
 
 
-#: packed oneDNN weights by id: (packed, weight scales, weight zero points, bias, stride, padding, kernel size).
-_PACKED: dict[int, tuple[Tensor, Tensor, Tensor, Tensor, list[int], list[int], int]] = {}
+#: packed oneDNN weights by id: (packed, weight scales, weight zero points, bias, stride, padding, kernel size,
+#: input zero point).
+_PACKED: dict[int, tuple[Tensor, Tensor, Tensor, Tensor, list[int], list[int], int, int]] = {}
 
 
 @torch.library.custom_op("e2depth::int8_conv2d", mutates_args=())
 def _int8_conv2d(qx: Tensor, scale: Tensor, key: int, out_channels: int) -> Tensor:
-    """Conv of the uint8 input ``qx`` (zero point 128, ``scale``) with the packed ``_PACKED[key]``."""
-    packed, weight_scale, weight_zero_point, bias, stride, padding, _ = _PACKED[key]
+    """Conv of the uint8 input ``qx`` (``scale``, the packed zero point) with the packed ``_PACKED[key]``."""
+    packed, weight_scale, weight_zero_point, bias, stride, padding, _, zero_point = _PACKED[key]
     return torch.ops.onednn.qconv2d_pointwise.tensor(
-        qx, scale, torch.tensor(128), packed, weight_scale, weight_zero_point, bias,
+        qx, scale, torch.tensor(zero_point), packed, weight_scale, weight_zero_point, bias,
         stride, padding, [1, 1], 1, 1.0, 0, torch.bfloat16, "none", [], "",
     )  # fmt: skip
 
 
 @_int8_conv2d.register_fake
 def _(qx: Tensor, scale: Tensor, key: int, out_channels: int) -> Tensor:
-    _, _, _, _, stride, padding, kernel = _PACKED[key]
+    _, _, _, _, stride, padding, kernel, _ = _PACKED[key]
     n, _, h, w = qx.shape
     out_h = (h + 2 * padding[0] - kernel) // stride[0] + 1
     out_w = (w + 2 * padding[1] - kernel) // stride[1] + 1
@@ -147,7 +148,7 @@ class Int8Conv2d(nn.Module):
 
     strided = False
 
-    def __init__(self, conv: nn.Conv2d) -> None:
+    def __init__(self, conv: nn.Conv2d, zero_point: int = 128) -> None:
         super().__init__()
         square = conv.kernel_size[0] == conv.kernel_size[1] and conv.padding[0] == conv.padding[1]
         same = conv.kernel_size[0] == 2 * conv.padding[0] + 1
@@ -161,12 +162,13 @@ class Int8Conv2d(nn.Module):
         qweight = torch.round(weight / scale[:, None, None, None]).clamp(-127, 127).to(torch.int8)
         stride, padding = list(conv.stride), list(conv.padding)
         qweight = qweight.contiguous(memory_format=torch.channels_last)
-        packed = torch.ops.onednn.qconv_prepack(qweight, scale, 1.0, 128, stride, padding, [1, 1], 1, None)
+        packed = torch.ops.onednn.qconv_prepack(qweight, scale, 1.0, zero_point, stride, padding, [1, 1], 1, None)
         bias = conv.bias.detach().float().cpu()
         self.out_channels = conv.out_channels
         self.key = id(self)
+        self.zero_point = zero_point
         zero_points = torch.zeros(conv.out_channels, dtype=torch.int64)
-        _PACKED[self.key] = (packed, scale, zero_points, bias, stride, padding, conv.kernel_size[0])
+        _PACKED[self.key] = (packed, scale, zero_points, bias, stride, padding, conv.kernel_size[0], zero_point)
         weakref.finalize(self, _PACKED.pop, self.key, None)
 
     def input_scale(self, parts: tuple[Tensor, ...]) -> Tensor:
@@ -186,7 +188,8 @@ class Int8Conv2d(nn.Module):
         Quantisation stays outside the custom op for the same reason.
         """
         scale = self.input_scale(parts)
-        quantized = [(torch.round(part.float() / scale) + 128).clamp(0, 255).to(torch.uint8) for part in parts]
+        zp = self.zero_point
+        quantized = [(torch.round(part.float() / scale) + zp).clamp(0, 255).to(torch.uint8) for part in parts]
         qx = quantized[0] if len(quantized) == 1 else torch.cat(quantized, 1)
         return _int8_conv2d(qx.contiguous(memory_format=torch.channels_last), scale, self.key, self.out_channels)
 
@@ -196,13 +199,14 @@ class StaticInt8Conv2d(Int8Conv2d):
 
     A fixed scale needs no reduction over the input, so the compiled graph
     quantises inside the producer's loop (one pass, uint8 out); values beyond
-    the calibrated range saturate.
+    the calibrated range saturate.  ``zero_point`` 0 suits inputs that are never
+    negative (after a ReLU): all 256 levels then cover [0, 255 * scale].
     """
 
     strided = True
 
-    def __init__(self, conv: nn.Conv2d, input_scale: float) -> None:
-        super().__init__(conv)
+    def __init__(self, conv: nn.Conv2d, input_scale: float, zero_point: int = 128) -> None:
+        super().__init__(conv, zero_point)
         if not input_scale > 0.0:
             msg = f"input scale must be positive, got {input_scale}"
             raise ValueError(msg)

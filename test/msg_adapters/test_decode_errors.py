@@ -34,6 +34,19 @@ def test_every_truncation_raises_decode_error(batch_of):
             pytest.fail(f"{type_name}: prefix of {cut}/{len(raw)} bytes decoded to {len(got)} of {full} events")
 
 
+def test_truncated_header_names_the_field(batch_of):
+    """Header scalars are unpacked together, but a cut inside them still names the exact field and byte."""
+    raw = ma.encode_event_array(batch_of(2, seed=3))  # frame_id "davis_left": height at byte 28, width at 32
+    for cut, field, at in [
+        (30, "height", 28),
+        (34, "width", 32),
+        (38, "events count", 36),
+        (10, "header.stamp.nanosec", 8),
+    ]:
+        with pytest.raises(DecodeError, match=f"truncated at byte {at} reading {field}: needs 4 bytes"):
+            ma.decode(ma.DVS_EVENT_ARRAY, raw[:cut])
+
+
 def test_decode_error_is_a_value_error():
     with pytest.raises(ValueError, match="shorter than the 4-byte CDR encapsulation header"):
         ma.decode(ma.DVS_EVENT_ARRAY, b"\x00\x01")
@@ -115,6 +128,17 @@ def test_evt3_unsupported_code_and_state_unchanged(packet_of):
         decoder.decode(packet_of("evt3", bad))
     # the failed packet did not mark the time valid: an event without time words is not emitted
     assert len(decoder.decode(packet_of("evt3", np.array([2 << 12 | 5], "<u2").tobytes()))) == 0
+
+
+@pytest.mark.parametrize("code", range(16))
+def test_evt3_every_code_is_accepted_or_rejected_as_upstream(packet_of, code):
+    """Codes 1, 9, 11, 12 and 13 are not evt3 tokens; all others decode (the check is a bit-mask shift)."""
+    payload = np.array([8 << 12 | 1, 6 << 12 | 2, 0 << 12 | 3, code << 12], "<u2").tobytes()
+    if code in (1, 9, 11, 12, 13):
+        with pytest.raises(DecodeError, match=f"evt3: unsupported code {code} at word 3 of 4"):
+            ma.decode(ma.EVENT_PACKET, packet_of("evt3", payload))
+    else:
+        ma.decode(ma.EVENT_PACKET, packet_of("evt3", payload))
 
 
 def test_libcaer_negative_timestamp(packet_of):

@@ -183,14 +183,23 @@ def scan_backend(request, monkeypatch):
     return request.param
 
 
+#: evt3 token mixes: every code, and no vector words (the decoder's fast path)
+EVT3_CODES = {
+    "all": [0, 2, 2, 2, 3, 4, 5, 6, 6, 8, 10, 14, 7, 15],
+    "no_vectors": [0, 2, 2, 2, 2, 2, 6, 6, 8, 10, 14, 7, 15],
+}
+#: libcaer_cmp token mixes: every code, and only time/address words (the decoder's fast path)
+LIBCAER_CMP_CODES = {"all": [0, 1, 1, 2, 2, 3, 3, 3, 4, 5, 5, 6, 9], "no_vectors": [0, 1, 1, 2, 2, 3, 3, 3]}
+
+
+@pytest.mark.parametrize("mix", sorted(EVT3_CODES))
 @pytest.mark.parametrize("chunk", [None, 7, 64])
 @pytest.mark.parametrize("seed", range(6))
-def test_evt3_vectorised_matches_reference(seed, chunk, monkeypatch, packet_of, scan_backend):
+def test_evt3_vectorised_matches_reference(seed, chunk, mix, monkeypatch, packet_of, scan_backend):
     if chunk:  # large packets are decoded in chunks of words with state carried between them
         monkeypatch.setattr(tokens, "CHUNK_WORDS", chunk)
     rng = np.random.default_rng(seed)
-    codes = [0, 2, 2, 2, 3, 4, 5, 6, 6, 8, 10, 14, 7, 15]
-    words = random_words(rng, codes, 400)
+    words = random_words(rng, EVT3_CODES[mix], 400)
     words[100] = 8 << 12 | 4095  # force a wrap later in the stream
     words[250] = 8 << 12 | 3
     state = {"valid": False, "high": 0, "low": 0, "y": 0, "base": 0, "pol": 0}
@@ -205,13 +214,14 @@ def test_evt3_vectorised_matches_reference(seed, chunk, monkeypatch, packet_of, 
     assert got == want
 
 
+@pytest.mark.parametrize("mix", sorted(LIBCAER_CMP_CODES))
 @pytest.mark.parametrize("chunk", [None, 7, 64])
 @pytest.mark.parametrize("seed", range(6))
-def test_libcaer_cmp_vectorised_matches_reference(seed, chunk, monkeypatch, packet_of, scan_backend):
+def test_libcaer_cmp_vectorised_matches_reference(seed, chunk, mix, monkeypatch, packet_of, scan_backend):
     if chunk:
         monkeypatch.setattr(tokens, "CHUNK_WORDS", chunk)
     rng = np.random.default_rng(100 + seed)
-    words = random_words(rng, [0, 1, 1, 2, 2, 3, 3, 3, 4, 5, 5, 6, 9], 400)
+    words = random_words(rng, LIBCAER_CMP_CODES[mix], 400)
     state = {"x": 0, "base": 0, "pol": 0}
     decoder = ma.StreamDecoder(ma.EVENT_PACKET)
     got, want = [], []
@@ -234,3 +244,14 @@ def test_reset_forgets_stream_state():
     assert cmp.decode(np.array([3 << 12 | 1], "<u2").view(np.uint8), 0, False)[0].tolist() == [9]
     cmp.reset()
     assert cmp.decode(np.array([3 << 12 | 1], "<u2").view(np.uint8), 0, False)[0].tolist() == [0]
+
+
+@pytest.mark.parametrize("kinds", [(3,), (3, 5), (0, 2, 7)])
+def test_counts_at_matches_per_kind_cumsum(kinds, scan_backend):
+    """The packed single-scan counts equal one plain cumsum per kind, for one, two and three kinds."""
+    rng = np.random.default_rng(len(kinds))
+    code = rng.integers(0, 16, 1000).astype(np.uint8)
+    at = np.sort(rng.integers(0, 1000, 300))
+    got = tokens.counts_at(code, kinds, at)
+    for kind, count in zip(kinds, got, strict=True):
+        np.testing.assert_array_equal(count, np.cumsum(code == kind)[at])
