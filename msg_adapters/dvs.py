@@ -70,7 +70,7 @@ def _later_dtype(order: str) -> np.dtype:
 
 #: per byte order: the record dtype of events 1..N-1 and the struct of event 0 (built once, not per message)
 _LATER_DTYPES = {order: _later_dtype(order) for order in "<>"}
-_FIRST_STRUCTS = {order: struct.Struct(order + "HHiIB") for order in "<>"}
+_FIRST_STRUCTS = {order: struct.Struct(order + "HHiIB") for order in "<>"}  # FIRST_EVENT_OFFSETS, unpadded
 
 
 def decode_fields(

@@ -27,6 +27,7 @@ from msg_adapters.tokens import (
     interleave,
     last_or,
     last_value,
+    select,
     sign,
     table,
     take_in_range,
@@ -68,8 +69,9 @@ ROLLOVER_SHIFT = 24
 #: larger jumps between consecutive events cannot be told from time-high jitter after a wrap
 MAX_ENCODABLE_GAP_US = (1 << ROLLOVER_SHIFT) - (ROLLOVER_MIN_DISTANCE + 1) * (1 << 12)
 NS_PER_US = 1000
-#: bit c set for every code c outside KNOWN_CODES; ``(bits >> code) & 1`` flags them in one cheap vector shift
-_UNKNOWN_BITS = np.uint16(sum(1 << c for c in range(16) if c not in KNOWN_CODES))
+#: bit c set for every code c outside KNOWN_CODES, and for the vector codes (which need the general path)
+_UNKNOWN_BITS = sum(1 << c for c in range(16) if c not in KNOWN_CODES)
+_VECTOR_BITS = (1 << VECT_BASE_X) | (1 << VECT_12) | (1 << VECT_8)
 
 
 class Evt3Decoder(PayloadDecoderBase):
@@ -82,6 +84,7 @@ class Evt3Decoder(PayloadDecoderBase):
         self.polarity = 0
         self.base_x = 0
         self.has_valid_time = False
+        self._vectors = False
 
     def decode(
         self, payload: np.ndarray, time_base: int, big_endian: bool
@@ -97,9 +100,10 @@ class Evt3Decoder(PayloadDecoderBase):
         start = 0 if self.has_valid_time else self._find_valid_time(code)
         found = start >= 0
         start = start if found else n
-        bad = (_UNKNOWN_BITS >> code[start:]) & 1
-        if bad.any():
-            i = start + int(np.argmax(bad))
+        # the set of codes present, as bits: one vector shift and one OR reduction over the packet
+        present = int(np.bitwise_or.reduce(np.uint16(1) << code[start:], initial=0))
+        if present & _UNKNOWN_BITS:
+            i = start + int(np.argmax((np.uint16(_UNKNOWN_BITS) >> code[start:]) & 1))
             msg = f"{ENCODING}: unsupported code {int(code[i])} at word {i} of {n}"
             raise DecodeError(msg)
         if start:
@@ -108,6 +112,7 @@ class Evt3Decoder(PayloadDecoderBase):
             head = code[:start]
             head[(head != TIME_HIGH) & (head != TIME_LOW)] = CONTINUED_4
         self.has_valid_time = found
+        self._vectors = bool(present & _VECTOR_BITS)
         return in_chunks(words, self._decode_words, code)
 
     def _decode_words(self, code: np.ndarray, words: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -116,16 +121,16 @@ class Evt3Decoder(PayloadDecoderBase):
         Times are looked up in ns tables (the µs scale folded into the table
         entries), so no pass over the events rescales them.
         """
-        if ((code >= VECT_BASE_X) & (code <= VECT_8)).any():
+        if self._vectors:  # the packet has vector words (codes 3-5): the general path, for every chunk
             token, x, p = self._with_vectors(code, words & PAYLOAD_MASK)
         else:
             token = (code == ADDR_X).nonzero()[0]
-            single = words.take(token)
+            single = take_in_range(words, token)
             x, p = single & COORD_MASK, sign(single, POLARITY_BIT)
         n_y, n_high, n_low = counts_at(code, (ADDR_Y, TIME_HIGH, TIME_LOW), token)
-        ys = table(self.y, words.compress(code == ADDR_Y) & COORD_MASK)
-        highs = table(self.time_high, self._high_times(words.compress(code == TIME_HIGH) & PAYLOAD_MASK))
-        lows = table(self.time_low, words.compress(code == TIME_LOW) & PAYLOAD_MASK)
+        ys = table(self.y, select(words, code == ADDR_Y) & COORD_MASK)
+        highs = table(self.time_high, self._high_times(select(words, code == TIME_HIGH) & PAYLOAD_MASK))
+        lows = table(self.time_low, select(words, code == TIME_LOW) & PAYLOAD_MASK)
         self.y, self.time_high, self.time_low = int(ys[-1]), int(highs[-1]), int(lows[-1])
         # high entries have their low 12 bits clear, so high | low == high + low
         t = take_in_range(highs * NS_PER_US, n_high)
@@ -174,12 +179,9 @@ class Evt3Decoder(PayloadDecoderBase):
     def _high_times(self, highs: np.ndarray) -> np.ndarray:
         """Full time-high value (rollover bits included) after each TIME_HIGH word."""
         h = highs.astype(np.int64)
-        prev = np.empty_like(h)
-        if h.size:
-            prev[0] = (self.time_high >> 12) & 0xFFF
-            prev[1:] = h[:-1]
+        prev = np.concatenate((np.array([(self.time_high >> 12) & 0xFFF]), h[:-1]))
         # prev - h > MIN_DISTANCE already implies h < prev (upstream tests both)
-        rollovers = np.cumsum(prev - h > ROLLOVER_MIN_DISTANCE)
+        rollovers = np.cumsum(prev[: h.size] - h > ROLLOVER_MIN_DISTANCE)
         rollovers += self.time_high >> ROLLOVER_SHIFT
         return (rollovers << ROLLOVER_SHIFT) | (h << 12)
 

@@ -24,6 +24,7 @@ from msg_adapters.tokens import (
     last_or,
     last_value,
     running_count,
+    select,
     sign,
     table,
     take_in_range,
@@ -72,16 +73,17 @@ class LibcaerCmpDecoder(PayloadDecoderBase):
         Times are looked up in ns tables (``time_base`` and the µs scale folded
         into the few TIME_HIGH entries), so no pass over the events rescales them.
         """
-        if (code >= VECT_BASE_Y).any():  # vector state words (codes 6-15 are ignored, but rarely sent)
+        # VECT_BASE_Y, VECT_8 or an ignored code 6-15 needs the general path; address/time words alone do not
+        if (code >= VECT_BASE_Y).any():
             token, y, p = self._with_vectors(code, words & PAYLOAD_MASK)
         else:
             token = (code == ADDR_Y).nonzero()[0]
-            single = words.take(token)
+            single = take_in_range(words, token)
             y, p = single & COORD_MASK, sign(single, POLARITY_BIT)
         n_x, n_high, n_low = counts_at(code, (ADDR_X, TIME_HIGH, TIME_LOW), token)
-        xs = table(self.x, words.compress(code == ADDR_X) & COORD_MASK)
-        highs = table(self._high, words.compress(code == TIME_HIGH) & PAYLOAD_MASK)
-        lows = table(self._low, words.compress(code == TIME_LOW) & PAYLOAD_MASK)
+        xs = table(self.x, select(words, code == ADDR_X) & COORD_MASK)
+        highs = table(self._high, select(words, code == TIME_HIGH) & PAYLOAD_MASK)
+        lows = table(self._low, select(words, code == TIME_LOW) & PAYLOAD_MASK)
         self.x, self._high, self._low = int(xs[-1]), int(highs[-1]), int(lows[-1])
         high_ns = np.multiply(highs, NS_PER_US << 12, dtype=np.int64)  # (high << 12) µs in ns
         high_ns += self._time_base

@@ -29,6 +29,7 @@ __all__ = [
     "lookup",
     "running_count",
     "scan",
+    "select",
     "sign",
     "table",
     "take_in_range",
@@ -124,12 +125,12 @@ def _count_lut(kinds: tuple[int, ...]) -> np.ndarray:
 def counts_at(code: np.ndarray, kinds: tuple[int, ...], at: np.ndarray) -> list[np.ndarray]:
     """Inclusive running count of each code in ``kinds`` (at most 3) at positions ``at``.
 
-    The scan is the decoders' bottleneck, so the counts of all kinds are packed
-    into one int64 per word (21 bits each) and accumulated in a single cumsum.
+    The scan is sequential and runs over every word, so the counts of all kinds
+    are packed into one int64 per word (21 bits each) and accumulated in a single cumsum.
     ``code`` must be at most :data:`CHUNK_WORDS` long.  The last field needs no
     mask (the counts are non-negative), which saves a pass per event.
     """
-    packed = scan(_count_lut(kinds).take(code)).take(at)
+    packed = take_in_range(scan(take_in_range(_count_lut(kinds), code)), at)
     last = len(kinds) - 1
     counts = [packed & _COUNT_FIELD] if last else []
     counts += [(packed >> (_COUNT_BITS * i)) & _COUNT_FIELD for i in range(1, last)]
@@ -158,12 +159,17 @@ def sign(words: np.ndarray, bit: int) -> np.ndarray:
 
 
 def take_in_range(values: np.ndarray, index: np.ndarray) -> np.ndarray:
-    """``values[index]`` for indices that are in range by construction (running counts into a :func:`table`).
+    """``values[index]`` for indices in range by construction (running counts into a :func:`table`, positions).
 
     ``mode="wrap"`` skips numpy's raising bounds check, which costs about a
     fifth of each gather; in-range indices give the same result in every mode.
     """
     return values.take(index, mode="wrap")
+
+
+def select(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``values[mask]`` as ``nonzero`` plus an unchecked gather, a little cheaper than ``compress``."""
+    return take_in_range(values, mask.nonzero()[0])
 
 
 def lookup(count: np.ndarray, values: np.ndarray, initial: int) -> np.ndarray:

@@ -76,11 +76,11 @@ class CompiledBackend(Backend):
     graph as the others.  If compilation fails (e.g. no C++ compiler) it logs a
     warning and runs the bf16 eager path instead.  With ``int8="gates"`` the
     ConvLSTM gate convs run in int8 (:func:`~e2depth_ros.model.fast.quantize_gates`,
-    dynamic scales); with ``int8="all"`` every conv but the head and the
-    prediction does, with static scales calibrated in the first :meth:`prepare`
+    dynamic scales); with ``int8="all"`` the other convs too, except the head,
+    the last decoder and the prediction, with static scales calibrated in the first :meth:`prepare`
     on synthetic windows unless :meth:`calibrate` was given real ones
-    (:mod:`~e2depth_ros.model.calibration`).  If quantisation fails it logs a
-    warning and stays bf16.
+    (:mod:`~e2depth_ros.model.calibration`).  If that static quantisation fails
+    it logs a warning and those convs stay bf16.
     """
 
     _NAMES = {"none": "bf16-compile", "gates": "int8-compile", "all": "int8-all-compile"}
@@ -90,7 +90,7 @@ class CompiledBackend(Backend):
         self.device = device
         self.dtype = torch.bfloat16
         self.model = FastE2DepthNet(model).eval().cast(self.dtype, device)
-        if int8 == "gates":
+        if int8 in ("gates", "all"):
             quantize_gates(self.model)
         self._int8 = int8
         self._quantized = False
@@ -111,7 +111,7 @@ class CompiledBackend(Backend):
         try:
             quantize_convs(self.model, ranges)
         except Exception as err:  # oneDNN raises RuntimeError on unsupported CPUs/shapes; others are bugs too
-            log.warning("int8 quantisation failed (%s: %s); staying bf16", type(err).__name__, err)
+            log.warning("static int8 quantisation failed (%s: %s); those convs stay bf16", type(err).__name__, err)
 
     def prepare(self, shape: tuple[int, int, int, int]) -> None:
         if self._fallback is not None:

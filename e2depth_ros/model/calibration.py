@@ -9,8 +9,13 @@ moderately brighter scenes do not saturate; values beyond saturate.  Inputs that
 were never negative (after a ReLU) get zero point 0 and all 256 levels; signed
 ones (the gates' ``cat([x, h])``) get zero point 128.
 
-The head (5 input channels: int8 is no faster there) and the fp32 prediction
-layer stay float.
+The head (5 input channels: int8 is no faster there), the last decoder and the
+fp32 prediction layer stay float, and the backend gives the ConvLSTM gates
+dynamic scales (:func:`~e2depth_ros.model.fast.quantize_gates`) before
+calibrating the rest.  On the trained ``models/e2depth_sim_small.pt`` over 59
+simulated windows (eager, median relative depth difference to fp32) static
+scales everywhere gave 1.29 %; the gates alone static cost 0.4-0.5 % each and
+the last decoder 0.4 %; this mix gives 0.71 % at the same speed.
 """
 
 from __future__ import annotations
@@ -54,10 +59,16 @@ def calibration_windows(shape: tuple[int, int, int, int], steps: int = 6, seed: 
 
 
 def _targets(net: FastE2DepthNet) -> dict[str, nn.Module]:
-    """Convs to run in int8, by name under ``unetrecurrent`` (already quantised ones included)."""
+    """Convs to run in int8, by name under ``unetrecurrent`` (already quantised ones included).
+
+    Skips :data:`KEEP_FLOAT` and the last (full-resolution) decoder, and any
+    conv already swapped for a dynamic :class:`~e2depth_ros.model.fast.Int8Conv2d`.
+    """
+    unet = net.unetrecurrent
+    keep = {*KEEP_FLOAT, f"decoders.{len(unet.decoders) - 1}"}
     out = {}
-    for name, module in net.unetrecurrent.named_modules():
-        if name.split(".")[0] in KEEP_FLOAT:
+    for name, module in unet.named_modules():
+        if name.split(".")[0] in keep or ".".join(name.split(".")[:2]) in keep:
             continue
         if isinstance(module, StaticInt8Conv2d) or type(module) is nn.Conv2d:
             out[name] = module

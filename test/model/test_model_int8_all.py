@@ -11,12 +11,13 @@ import torch
 from e2depth_ros.errors import ConfigError
 from e2depth_ros.model import DepthEstimator, E2DepthNet, ModelConfig, backends
 from e2depth_ros.model.calibration import (
+    MARGIN,
     calibrate_input_ranges,
     calibration_windows,
     quantize_convs,
     set_input_ranges,
 )
-from e2depth_ros.model.fast import FastE2DepthNet, StaticInt8Conv2d, int8_available
+from e2depth_ros.model.fast import FastE2DepthNet, Int8Conv2d, StaticInt8Conv2d, int8_available, quantize_gates
 
 pytestmark = pytest.mark.skipif(not int8_available(), reason="needs oneDNN int8 (x86 CPU)")
 
@@ -31,27 +32,33 @@ def _voxels(n: int, h: int, w: int, seed: int) -> np.ndarray:
     return grid
 
 
-def _quantized(config: ModelConfig) -> tuple[E2DepthNet, FastE2DepthNet, dict[str, float]]:
+def _quantized(config: ModelConfig) -> tuple[E2DepthNet, FastE2DepthNet, dict[str, tuple[float, float]]]:
     torch.manual_seed(0)
     net = E2DepthNet(config).eval()
-    fast = FastE2DepthNet(net).eval().cast(torch.bfloat16)
+    fast = quantize_gates(FastE2DepthNet(net).eval().cast(torch.bfloat16))  # as the backend does
     ranges = calibrate_input_ranges(fast, calibration_windows((1, 5, 32, 48)))
     return net, quantize_convs(fast, ranges), ranges
 
 
-def test_every_inner_conv_but_head_and_pred_is_quantised():
+def test_static_int8_covers_all_but_head_gates_last_decoder_and_pred():
     _, fast, ranges = _quantized(SMALL)
     unet = fast.unetrecurrent
     assert set(ranges) == {
-        "encoders.0.conv.conv2d", "encoders.0.recurrent_block.Gates",
-        "encoders.1.conv.conv2d", "encoders.1.recurrent_block.Gates",
-        "resblocks.0.conv1", "resblocks.0.conv2", "decoders.0.conv2d", "decoders.1.conv2d",
+        "encoders.0.conv.conv2d", "encoders.1.conv.conv2d", "resblocks.0.conv1", "resblocks.0.conv2",
+        "decoders.0.conv2d",
     }  # fmt: skip
-    assert all(value > 0 for value in ranges.values())
+    assert type(unet.decoders[1].conv2d) is torch.nn.Conv2d
+    assert all(type(e.recurrent_block.Gates) is Int8Conv2d for e in unet.encoders)  # dynamic scales
+    assert all(lo <= 0 < hi for lo, hi in ranges.values())
     assert type(unet.head.conv2d) is torch.nn.Conv2d
     assert unet.pred.layer.conv2d.weight.dtype == torch.float32
-    assert isinstance(unet.encoders[0].conv.conv2d, StaticInt8Conv2d)
-    assert unet.encoders[0].conv.conv2d.scale == pytest.approx(2.0 * ranges["encoders.0.conv.conv2d"] / 127.0)
+    # the first encoder conv sees the head's ReLU output: never negative, so zero point 0 and 255 levels
+    enc0 = unet.encoders[0].conv.conv2d
+    assert isinstance(enc0, StaticInt8Conv2d) and ranges["encoders.0.conv.conv2d"][0] == 0.0
+    assert enc0.zero_point == 0 and enc0.scale == pytest.approx(MARGIN * ranges["encoders.0.conv.conv2d"][1] / 255.0)
+    enc1 = unet.encoders[1].conv.conv2d  # sees the ConvLSTM hidden state in (-1, 1): signed
+    lo, hi = ranges["encoders.1.conv.conv2d"]
+    assert lo < 0 and enc1.zero_point == 128 and enc1.scale == pytest.approx(MARGIN * max(-lo, hi) / 127.0)
 
 
 def test_quantised_network_stays_close_to_fp32_over_a_sequence():
@@ -67,11 +74,13 @@ def test_quantised_network_stays_close_to_fp32_over_a_sequence():
             assert (out.float() - ref).abs().median() < 0.005
 
 
-def test_strided_static_int8_conv_is_close_to_the_float_conv():
+@pytest.mark.parametrize("zero_point", [0, 128])
+def test_strided_static_int8_conv_is_close_to_the_float_conv(zero_point):
     torch.manual_seed(2)
     conv = torch.nn.Conv2d(8, 16, 5, stride=2, padding=2).eval()
     x = torch.relu(torch.randn(1, 8, 20, 30))
-    qconv = StaticInt8Conv2d(conv, float(x.abs().max()) / 127.0)
+    levels = 255.0 if zero_point == 0 else 127.0
+    qconv = StaticInt8Conv2d(conv, float(x.abs().max()) / levels, zero_point)
     with torch.inference_mode():
         ref = conv(x)
         out = qconv(x.bfloat16().contiguous(memory_format=torch.channels_last))
@@ -79,19 +88,20 @@ def test_strided_static_int8_conv_is_close_to_the_float_conv():
     assert (out.float() - ref).abs().max() < 0.02 * ref.abs().max()
 
 
-def test_static_int8_conv_saturates_beyond_its_range_and_takes_new_scales():
+def test_static_int8_conv_saturates_beyond_its_range():
     conv = torch.nn.Conv2d(2, 2, 1)
     qconv = StaticInt8Conv2d(conv, 1.0 / 127.0)
     x = torch.full((1, 2, 3, 3), 5.0).bfloat16().contiguous(memory_format=torch.channels_last)
     with torch.inference_mode():
-        clipped = qconv(x)
-        np.testing.assert_allclose(clipped.float(), conv(torch.ones(1, 2, 3, 3)).detach(), rtol=0.02, atol=0.02)
-    holder = torch.nn.Module()
-    holder.unetrecurrent = torch.nn.Module()
-    holder.unetrecurrent.conv = qconv
-    set_input_ranges(holder, {"conv": 5.0})
-    with torch.inference_mode():
-        np.testing.assert_allclose(qconv(x).float(), conv(x.float()).detach(), rtol=0.02, atol=0.02)
+        np.testing.assert_allclose(qconv(x).float(), conv(torch.ones(1, 2, 3, 3)), rtol=0.02, atol=0.02)
+
+
+def test_new_ranges_update_the_scales_in_place():
+    _, fast, _ = _quantized(SMALL)
+    conv = fast.unetrecurrent.encoders[1].conv.conv2d
+    buffer = conv.scale
+    set_input_ranges(fast, {"encoders.1.conv.conv2d": (-3.0, 1.5)})
+    assert conv.scale is buffer and float(conv.scale) == pytest.approx(MARGIN * 3.0 / 127.0)
 
 
 @pytest.mark.parametrize(
@@ -140,7 +150,7 @@ def test_quantisation_failure_stays_bf16_with_a_warning(monkeypatch, caplog):
     with caplog.at_level(logging.WARNING, logger="e2depth_ros.model.backends"):
         fast = DepthEstimator(net, precision="int8-all-compile")
         log_depth, _ = fast.step(voxel)
-    assert "int8 quantisation failed (RuntimeError: no int8 kernels); staying bf16" in caplog.text
+    assert "static int8 quantisation failed (RuntimeError: no int8 kernels); those convs stay bf16" in caplog.text
     assert not any(isinstance(m, StaticInt8Conv2d) for m in fast._backend.model.modules())
     ref, _ = DepthEstimator(net, precision="fp32").step(voxel)
     assert np.abs(log_depth - ref).max() < 0.02
