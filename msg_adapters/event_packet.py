@@ -71,12 +71,19 @@ class Packet:
     payload: np.ndarray
 
 
+#: event times are int64 ns: a larger time_base (plus a packet's offsets) would wrap to negative times
+MAX_TIME_BASE_NS = 2**62
+
+
 def read_packet(raw: bytes | memoryview | np.ndarray) -> Packet:
     """Parse the envelope of one serialized EventPacket (bounds-checked, no payload copy)."""
     reader = CdrReader(raw, TYPE_NAME)
     stamp_ns, frame_id = reader.header()
     height, width = reader.scalars("II", ("height", "width"))
     seq, time_base = reader.scalars("QQ", ("seq", "time_base"))
+    if time_base > MAX_TIME_BASE_NS:
+        msg = f"{TYPE_NAME}: time_base {time_base} ns is beyond int64 event time (max {MAX_TIME_BASE_NS})"
+        raise DecodeError(msg)
     encoding = reader.string("encoding")
     is_bigendian = reader.u8("is_bigendian") != 0
     n = reader.sequence_length("events", 1)

@@ -186,3 +186,23 @@ def test_encoders_refuse_unrepresentable_events(batch_of):
     with pytest.raises(ValueError, match="evt3 cannot encode a time jump"):
         t = np.array([0, 20 * 10**9], np.int64)
         ma.encode_event_packet(type(batch)(batch.x[:2], batch.y[:2], t, batch.p[:2], 346, 260), "evt3")
+
+
+@pytest.mark.parametrize("encoding", ["libcaer_cmp", "libcaer", "mono", "evt3"])
+@pytest.mark.parametrize("time_base", [2**62 + 1, 2**63 - 10, 2**63 + 7, 2**64 - 1])
+def test_time_base_beyond_int64_event_time(batch_of, encoding, time_base):
+    """A u64 time_base that int64 ns cannot hold must not overflow or wrap to negative times."""
+    batch = batch_of(4, seed=5)
+    if encoding == "evt3":
+        batch = type(batch)(batch.x, batch.y, batch.t - batch.t[0], batch.p, batch.width, batch.height)
+    marker = 0x0123456789ABCDEF  # a time_base whose bytes cannot occur elsewhere in the message
+    try:
+        raw = ma.encode_event_packet(batch, encoding, time_base=marker)
+    except ValueError:  # formats that store offsets from time_base: use the real one and patch it
+        marker = 0 if encoding == "evt3" else int(batch.t[0])
+        raw = ma.encode_event_packet(batch, encoding, time_base=marker)
+    at = raw.find(struct.pack("<Q", marker), 24)
+    assert at > 0
+    bad = raw[:at] + struct.pack("<Q", time_base) + raw[at + 8 :]
+    with pytest.raises(DecodeError, match="time_base"):
+        ma.decode(ma.EVENT_PACKET, bad)
