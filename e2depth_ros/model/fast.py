@@ -144,6 +144,8 @@ class Int8Conv2d(nn.Module):
     scale max |x| / 127 and zero point 128; the output is bf16.  The packed
     weight is an opaque oneDNN tensor that cannot be copied or traced, so it
     lives in a module-level table and the compiled graph sees a custom op.
+    ``zero_point`` is packed with the weight; the dynamic scale assumes 128
+    (signed input), only :class:`StaticInt8Conv2d` uses 0.
     """
 
     strided = False
