@@ -22,16 +22,15 @@ from msg_adapters.tokens import (
     changed,
     codes,
     counts_at,
-    emit_order,
     in_chunks,
     interleave,
     last_or,
     last_value,
+    merge_events,
     select,
     sign,
     table,
     take_in_range,
-    vector_events,
 )
 
 __all__ = ["ENCODING", "Evt3Decoder", "encode_evt3"]
@@ -153,15 +152,7 @@ class Evt3Decoder(PayloadDecoderBase):
         ref = (bases & COORD_MASK).astype(np.int64) - cadv[is_base]
         base = last_value(is_base, ref, self.base_x, vpos) + cadv[vpos] - advance[vpos]
         vpol = last_value(is_base, bases >> POLARITY_BIT, self.polarity, vpos)
-        row, bit, rank, count = vector_events(masks, 12)
-        slot_s, slot_v = emit_order(single, vpos, count, row, rank, n)
-        token = np.empty(slot_s.size + slot_v.size, np.intp)
-        x = np.empty(token.size, np.uint16)  # wraps like upstream's uint16 base
-        p = np.empty(token.size, np.int8)
-        words = np.take(val, single)
-        token[slot_s], token[slot_v] = single, vpos[row]
-        x[slot_s], x[slot_v] = words & COORD_MASK, base[row] + bit
-        p[slot_s], p[slot_v] = sign(words, POLARITY_BIT), 2 * vpol[row] - 1
+        token, x, p = merge_events(val, single, vpos, masks, 12, base, vpol, (COORD_MASK, POLARITY_BIT))
         self.base_x = (last_or(ref, self.base_x) + int(cadv[-1])) & 0xFFFF
         self.polarity = last_or(bases >> POLARITY_BIT, self.polarity)
         return token, x, p

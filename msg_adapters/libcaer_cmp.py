@@ -18,17 +18,16 @@ from msg_adapters.tokens import (
     as_words,
     changed,
     counts_at,
-    emit_order,
     in_chunks,
     interleave,
     last_or,
     last_value,
+    merge_events,
     running_count,
     select,
     sign,
     table,
     take_in_range,
-    vector_events,
 )
 
 __all__ = ["ENCODING", "LibcaerCmpDecoder", "encode_libcaer_cmp"]
@@ -93,7 +92,6 @@ class LibcaerCmpDecoder(PayloadDecoderBase):
 
     def _with_vectors(self, code: np.ndarray, val: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(token, y u16, p i8) of the ADDR_Y and VECT_8 events in token order; updates base y and polarity."""
-        n = int(code.shape[0])
         single = np.flatnonzero(code == ADDR_Y)
         is_base = code == VECT_BASE_Y
         bases = np.compress(is_base, val)
@@ -104,15 +102,8 @@ class LibcaerCmpDecoder(PayloadDecoderBase):
         ref = (bases & COORD_MASK).astype(np.int64) - VECT_BITS * n8[is_base]
         base = last_value(is_base, ref, self.base_y, vpos) + VECT_BITS * (n8[vpos] - 1)
         vpol = last_value(is_base, bases >> POLARITY_BIT, self.polarity, vpos)
-        row, bit, rank, count = vector_events(val[vpos] & 0xFF, VECT_BITS)
-        slot_s, slot_v = emit_order(single, vpos, count, row, rank, n)
-        token = np.empty(slot_s.size + slot_v.size, np.intp)
-        y = np.empty(token.size, np.uint16)  # wraps like upstream's uint16 base
-        p = np.empty(token.size, np.int8)
-        words = np.take(val, single)
-        token[slot_s], token[slot_v] = single, vpos[row]
-        y[slot_s], y[slot_v] = words & COORD_MASK, base[row] + bit
-        p[slot_s], p[slot_v] = sign(words, POLARITY_BIT), 2 * vpol[row] - 1
+        masks = val[vpos] & 0xFF
+        token, y, p = merge_events(val, single, vpos, masks, VECT_BITS, base, vpol, (COORD_MASK, POLARITY_BIT))
         self.base_y = (last_or(ref, self.base_y) + VECT_BITS * int(n8[-1])) & 0xFFFF
         self.polarity = last_or(bases >> POLARITY_BIT, self.polarity)
         return token, y, p

@@ -222,6 +222,36 @@ def emit_order(
     return start[single_pos], start[vector_pos][row] + rank
 
 
+def merge_events(
+    val: np.ndarray,
+    single: np.ndarray,
+    vpos: np.ndarray,
+    masks: np.ndarray,
+    nbits: int,
+    base: np.ndarray,
+    vpol: np.ndarray,
+    layout: tuple[int, int],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(token, coordinate u16, polarity i8) of one-event and vector tokens together, in token order.
+
+    ``single``: positions of one-event tokens, whose payload ``val`` holds the
+    coordinate and polarity bit given by ``layout = (coord_mask, polarity_bit)``;
+    ``vpos``, ``masks`` (``nbits`` wide), ``base`` and ``vpol``: position, valid-bit
+    mask, base coordinate and polarity (0/1) of each vector token.
+    """
+    coord_mask, polarity_bit = layout
+    row, bit, rank, count = vector_events(masks, nbits)
+    slot_s, slot_v = emit_order(single, vpos, count, row, rank, int(val.shape[0]))
+    token = np.empty(slot_s.size + slot_v.size, np.intp)
+    coord = np.empty(token.size, np.uint16)  # wraps like upstream's uint16 base
+    p = np.empty(token.size, np.int8)
+    words = np.take(val, single)
+    token[slot_s], token[slot_v] = single, vpos[row]
+    coord[slot_s], coord[slot_v] = words & coord_mask, base[row] + bit
+    p[slot_s], p[slot_v] = sign(words, polarity_bit), 2 * vpol[row] - 1
+    return token, coord, p
+
+
 def last_or(values: np.ndarray, default: int) -> int:
     """Last entry of ``values`` as int, or ``default`` when empty (end-of-packet decoder state)."""
     return int(values[-1]) if values.size else default
