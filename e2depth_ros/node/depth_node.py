@@ -118,6 +118,13 @@ def load_estimator(cfg: NodeConfig, logger: RcutilsLogger) -> DepthEstimator:
             )
         model = loaded.model
         logger.info(f"checkpoint {path} (weights sha256 {loaded.sha256[:12]})")
+        if not cfg.checkpoint:
+            card = path.with_suffix(".md")
+            logger.warning(
+                f"no checkpoint parameter: using the shipped model {path.name}, a smoke-test model trained on "
+                f"synthetic data only (see {card.name if card.exists() else 'models/README.md'}); "
+                "pass checkpoint:=PATH for real use"
+            )
     if model.num_bins != cfg.num_bins:
         msg = f"parameter num_bins = {cfg.num_bins} does not match the checkpoint's {model.num_bins} input bins"
         raise ConfigError(msg)

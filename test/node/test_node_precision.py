@@ -76,3 +76,14 @@ def test_load_estimator_resolves_auto(monkeypatch, node_config, tiny_checkpoint,
     cfg = replace(node_config("precision:=auto"), checkpoint=str(tiny_checkpoint))
     estimator = load_estimator(cfg, logging.getLogger("test"))
     assert estimator.precision == expected
+
+
+def test_the_shipped_model_fallback_warns_that_it_is_a_smoke_model(node_config, tiny_checkpoint, caplog):
+    """Without ``checkpoint`` the node runs the shipped synthetic model, and must say so, naming its card."""
+    shipped = load_estimator(node_config(), logging.getLogger("test.shipped"))
+    assert shipped.num_bins == 5
+    warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert any("shipped model" in w and "synthetic" in w and ".md" in w for w in warnings), warnings
+    caplog.clear()
+    load_estimator(replace(node_config(), checkpoint=str(tiny_checkpoint)), logging.getLogger("test.explicit"))
+    assert not [r for r in caplog.records if "shipped model" in r.getMessage()]
