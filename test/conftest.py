@@ -21,6 +21,10 @@ the machine (other test runs, other developers). Use:
 ``unique_topic(name)``
     ``/e2d_<pid>_<n>/<name>``: a topic name no other test run uses.
 
+In-process torch runs on one intra-op thread in every test module (autouse): on a
+shared 2-core machine two spinning OpenMP threads were tens of times slower under load.
+Module scope, so module-scoped fixtures that train or infer get it too.
+
 Every test file has a unique basename (pytest runs with ``--import-mode=importlib``).
 """
 
@@ -40,6 +44,16 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread() -> Iterator[None]:
+    from e2depth_ros.evaluation.runtime import torch_threads
+
+    with torch_threads(1):
+        yield
+
+
 #: ROS 2 domain ids that map to valid UDP ports on Linux (0..101); 0 is left to interactive use
 _DOMAIN_IDS = 101
 _counter = itertools.count()
@@ -77,8 +91,17 @@ class RosProcess:
 
     def __init__(self, argv: Sequence[str | os.PathLike[str]], env: dict[str, str], cwd: Path | None = None) -> None:
         self.argv = [str(a) for a in argv]
-        self.proc = subprocess.Popen(self.argv, env=env, cwd=cwd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, text=True, bufsize=1, start_new_session=True)
+        self.proc = subprocess.Popen(
+            self.argv,
+            env=env,
+            cwd=cwd,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            bufsize=1,
+            start_new_session=True,
+        )
         self._lines: queue.Queue[str | None] = queue.Queue()
         self._seen: list[str] = []
         self._ended = False
@@ -119,15 +142,17 @@ class RosProcess:
         while True:
             left = deadline - time.monotonic()
             if left <= 0:
-                raise AssertionError(f"no line matching {pattern!r} within {timeout} s from {self.argv}:\n"
-                                     f"{self.output()}")
+                raise AssertionError(
+                    f"no line matching {pattern!r} within {timeout} s from {self.argv}:\n{self.output()}"
+                )
             try:
                 line = self._drain(min(left, 0.5))
             except queue.Empty:
                 continue
             if line is None:
-                raise AssertionError(f"{self.argv} exited ({self.proc.wait()}) before printing {pattern!r}:\n"
-                                     f"{self.output()}")
+                raise AssertionError(
+                    f"{self.argv} exited ({self.proc.wait()}) before printing {pattern!r}:\n{self.output()}"
+                )
             if regex.search(line):
                 return line
 
@@ -157,8 +182,9 @@ def ros_spawn(ros_env: dict[str, str]) -> Iterator[Callable[..., RosProcess]]:
     """Factory for ``RosProcess``es sharing this test's ``ros_env``; all are stopped at teardown."""
     started: list[RosProcess] = []
 
-    def spawn(argv: Sequence[str | os.PathLike[str]], env: dict[str, str] | None = None,
-              cwd: Path | None = None) -> RosProcess:
+    def spawn(
+        argv: Sequence[str | os.PathLike[str]], env: dict[str, str] | None = None, cwd: Path | None = None
+    ) -> RosProcess:
         proc = RosProcess(argv, env if env is not None else ros_env, cwd)
         started.append(proc)
         return proc
@@ -166,4 +192,3 @@ def ros_spawn(ros_env: dict[str, str]) -> Iterator[Callable[..., RosProcess]]:
     yield spawn
     for proc in reversed(started):
         proc.stop()
-

@@ -9,13 +9,6 @@ import numpy as np
 import pytest
 
 from e2depth_ros.demo import find_shipped_model, main
-from e2depth_ros.evaluation.runtime import torch_threads
-
-
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    with torch_threads(1):
-        yield
 
 
 def _run(tmp_path: Path, *extra: str) -> int:

@@ -83,17 +83,6 @@ def scene() -> SimpleNamespace:
     return SimpleNamespace(moving_bar=moving_bar, split=split_by_time, width=WIDTH, height=HEIGHT, ms=MS)
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """In-process inference on one thread: on the shared 2-core machine, 2 OpenMP threads thrash (50x slower)."""
-    import torch
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 @pytest.fixture(scope="session")
 def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory):
     """A saved checkpoint (our layout) of a seeded random E2DepthNet with 4 base channels."""

@@ -10,13 +10,6 @@ import pytest
 import torch
 
 from e2depth_ros.evaluation.bag import GroundTruthBag
-from e2depth_ros.evaluation.runtime import torch_threads
-
-
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    with torch_threads(1):
-        yield
 
 
 @pytest.fixture(scope="module")

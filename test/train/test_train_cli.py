@@ -7,16 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from e2depth_ros.evaluation.runtime import torch_threads
 from e2depth_ros.model import load_checkpoint
 
 FIXTURE_CKPT = Path(__file__).resolve().parents[1] / "data" / "official_fixture" / "official_full.pth.tar"
-
-
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    with torch_threads(1):
-        yield
 
 
 @pytest.fixture(scope="module")

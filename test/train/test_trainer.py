@@ -9,7 +9,6 @@ import pytest
 import torch
 
 from e2depth_ros.errors import ConfigError
-from e2depth_ros.evaluation.runtime import torch_threads
 from e2depth_ros.model import E2DepthNet, ModelConfig, load_checkpoint
 from e2depth_ros.train.data import ClipDataset, FrameSequence, sequence_from_events, voxelize_frames
 from e2depth_ros.train.trainer import TrainConfig, Trainer
@@ -30,12 +29,6 @@ def moving_edge_events(rng: np.random.Generator, frames: int = F) -> tuple[Event
     depth = np.full((frames, H, W), 15.0, np.float32)
     depth[:, :3] = np.nan  # an invalid band
     return EventBatch(x, y, t, p, W, H, "cam"), depth, stamps
-
-
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    with torch_threads(1):
-        yield
 
 
 @pytest.fixture(scope="module")
