@@ -20,8 +20,8 @@ import json
 import logging
 import math
 import os
+import secrets
 import subprocess
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -212,24 +212,17 @@ def save_checkpoint(
     }
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    # a unique name opened exclusively: atomic like mkstemp, but with the umask's mode (checkpoints get shipped)
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(6)}.tmp")
     try:
-        with os.fdopen(fd, "wb") as fh:
+        with open(tmp, "xb") as fh:
             torch.save(payload, fh)
-        os.chmod(tmp, _default_file_mode())  # mkstemp makes it owner-only; checkpoints get shipped
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
     log.info("saved checkpoint %s (weights sha256 %s)", path, sha[:12])
     return sha
-
-
-def _default_file_mode() -> int:
-    """The mode ``open()`` would give a new file under the current umask."""
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
 
 
 def state_dict_sha256(state_dict: dict[str, torch.Tensor]) -> str:
