@@ -39,7 +39,8 @@ class FrameWindows:
         period = int(np.median(np.diff(stamps))) if stamps.size > 1 else 50_000_000
         self.stamps = stamps
         self._windower = FrameSyncWindower(start_ns=int(stamps[0]) - period)
-        self._next = 0
+        self._next = 0  # frames registered with the windower so far
+        self._emitted = 0  # frames whose window has been returned
 
     @staticmethod
     def frame_stamp(window: Window) -> int:
@@ -57,15 +58,27 @@ class FrameWindows:
         if len(batch) == 0:
             return []
         self._register_until(int(batch.t[-1]))
-        return self._windower.push(batch)
+        return self._count(self._windower.push(batch))
 
     def reset(self) -> None:
-        """Drop pending events; windows restart at the next frame stamp not yet registered."""
+        """Drop pending events; the stream reopens at the first frame whose window was not yet returned.
+
+        That frame gets no window (its events before the reset are gone, so a
+        window would be silently partial); every later frame gets its own, so
+        frames that were registered but not emitted before the reset are not lost.
+        """
         from e2depth_ros.events.windowing import FrameSyncWindower
 
         self._windower = FrameSyncWindower()
+        self._next = self._emitted
 
     def flush(self) -> list[Window]:
         """End of stream: the windows of every remaining frame (empty after the last event)."""
         self._register_until(None)
-        return self._windower.flush()
+        return self._count(self._windower.flush())
+
+    def _count(self, windows: list[Window]) -> list[Window]:
+        """Advance past the returned windows' frames (stamps are unique, so the last one locates them all)."""
+        if windows:
+            self._emitted = int(np.searchsorted(self.stamps, self.frame_stamp(windows[-1]), side="right"))
+        return windows

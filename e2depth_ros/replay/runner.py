@@ -42,7 +42,7 @@ class ReplayConfig:
 
     ``tolerance_ms`` None = 1 ms for ``frames`` (stamps coincide) and half a window for
     ``fixed``.  ``crop_ymax`` > 0 keeps only the top rows for scoring (official
-    ``--crop_ymax``).  ``max_frames`` > 0 stops after that many scored frames.
+    ``--crop_ymax``).  ``max_frames`` > 0 scores exactly that many frames (fewer if the bag has fewer) and stops.
     """
 
     events_topic: str = DEFAULT_EVENTS_TOPIC
@@ -61,6 +61,9 @@ class ReplayConfig:
             raise ConfigError(msg)
         if not self.window_ms > 0:
             msg = f"window_ms must be positive, got {self.window_ms}"
+            raise ConfigError(msg)
+        if self.max_frames < 0 or self.crop_ymax < 0:
+            msg = f"max_frames and crop_ymax must be >= 0 (0 = off), got {self.max_frames} and {self.crop_ymax}"
             raise ConfigError(msg)
 
     @property
@@ -98,18 +101,25 @@ class ReplayResult:
 
 
 class _Scorer:
-    """Both metric flavours over matched pairs, plus offset statistics."""
+    """Both metric flavours over matched pairs, plus offset statistics; ``limit`` > 0 caps the pairs scored."""
 
-    def __init__(self, max_depth: float, crop_ymax: int, keep: bool) -> None:
+    def __init__(self, max_depth: float, crop_ymax: int, keep: bool, limit: int = 0) -> None:
         self.accs = {f: MetricAccumulator(f, max_depth=max_depth, cutoffs=CUTOFFS_M) for f in ("official", "metric")}
         self.crop_ymax = crop_ymax
         self.keep = keep
         self.kept: list[Match] = []
         self.count = 0
         self.max_offset_ns = 0
+        self.limit = limit
+
+    @property
+    def full(self) -> bool:
+        return 0 < self.limit <= self.count
 
     def add(self, matches: list[Match]) -> None:
         for m in matches:
+            if self.full:  # one message can complete several windows: never score past the limit
+                return
             if m.pred_m.shape != m.gt_m.shape:
                 msg = f"prediction {m.pred_m.shape} and ground truth {m.gt_m.shape} differ in size at t={m.gt_stamp_ns}"
                 raise ConfigError(msg)
@@ -134,7 +144,7 @@ def replay_bag(path: str | Path, estimator: object, config: ReplayConfig | None 
     t0 = time.perf_counter()
     estimator.reset()
     max_depth = cfg.max_depth if cfg.max_depth is not None else estimator.encoding.max_depth
-    scorer = _Scorer(max_depth, cfg.crop_ymax, cfg.keep_predictions)
+    scorer = _Scorer(max_depth, cfg.crop_ymax, cfg.keep_predictions, cfg.max_frames)
     matcher = TimestampMatcher(cfg.tolerance_ns)
     window_ns = round(cfg.window_ms * 1e6)
     with GroundTruthBag(path, events_topic=cfg.events_topic, depth_topic=cfg.depth_topic) as bag:
@@ -164,7 +174,7 @@ def replay_bag(path: str | Path, estimator: object, config: ReplayConfig | None 
                 scorer.add(matcher.add_prediction(stamp, frame.depth_m))
 
         for item in bag.stream():
-            if cfg.max_frames and scorer.count >= cfg.max_frames:
+            if scorer.full:
                 break
             if isinstance(item, DepthImage):
                 result.gt_frames += 1

@@ -276,3 +276,29 @@ def test_unconverted_ros1_bag_uses_the_ros1_decoder(tmp_path: Path, tiny_checkpo
     result = replay_bag(path, _estimator(tiny_checkpoint), ReplayConfig())
     assert result.frames_scored == 3 and result.decode_errors == 0
     assert result.events == sum(len(b) for b in batches)
+
+
+def test_max_frames_is_exact_when_one_message_completes_several_frames(tmp_path: Path, tiny_checkpoint) -> None:
+    """Ground truth recorded before the events: one late message then matches every frame at once."""
+    import msg_adapters
+    from e2depth_ros.replay.runner import ReplayConfig, replay_bag
+
+    rng = np.random.default_rng(11)
+    (events,) = random_batches(rng, T0, T0 + 160_000_000, 1, 1200)
+    depth = [(T0 + k * 50_000_000, rng.uniform(2, 60, (H, W)).astype(np.float32)) for k in (1, 2, 3)]
+    late = ((T0 + 300_000_000, msg_adapters.encode_event_array(events)),)
+    path = write_bag(tmp_path / "late", [], depth, extra_raw=late)
+    est = _estimator(tiny_checkpoint)
+    assert replay_bag(path, est, ReplayConfig(sync="frames")).frames_scored == 3
+    result = replay_bag(path, est, ReplayConfig(sync="frames", max_frames=1, keep_predictions=True))
+    assert result.frames_scored == 1 and len(result.predictions_kept) == 1
+    assert result.metrics["metric"]["all"]["frames"] == 1
+
+
+@pytest.mark.parametrize("field", ["max_frames", "crop_ymax"])
+def test_negative_limits_are_a_config_error(field: str) -> None:
+    from e2depth_ros.errors import ConfigError
+    from e2depth_ros.replay.runner import ReplayConfig
+
+    with pytest.raises(ConfigError, match=field):
+        ReplayConfig(**{field: -1})
