@@ -368,7 +368,7 @@ def test_bad_startup_exits_with_one_clear_line(ros_spawn, tmp_path, tiny_checkpo
     procs = {params: ros_spawn([*NODE, "--ros-args", *[x for p in params for x in ("-p", p)]]) for params in cases}
     for params, pattern in cases.items():
         proc = procs[params]
-        assert proc.wait(60) == 2, proc.output()
+        assert proc.wait(180) == 2, proc.output()  # six fresh processes share two cores: allow for a loaded CI host
         out = proc.output()
         assert "Traceback" not in out, out
         errors = [line for line in out.splitlines() if line.startswith("depth_node: error:")]

@@ -60,11 +60,12 @@ def test_raw_bytes_cross_a_loopback_graph_intact(ros_spawn, unique_topic, tmp_pa
     manifest = tmp_path / "manifest.json"
     manifest.write_text(json.dumps(entries))
 
-    receiver = ros_spawn([sys.executable, PEER, "receive", manifest])
-    receiver.wait_for("^READY$", timeout=30)
-    publisher = ros_spawn([sys.executable, PEER, "publish", manifest])
-    assert receiver.wait(timeout=30) == 0, receiver.output()
-    assert publisher.wait(timeout=30) == 0, publisher.output()
+    # generous bounds: on a loaded 2-core CI machine, discovery between fresh processes can take tens of seconds
+    receiver = ros_spawn([sys.executable, PEER, "receive", manifest, "--timeout", "60"])
+    receiver.wait_for("^READY$", timeout=90)
+    publisher = ros_spawn([sys.executable, PEER, "publish", manifest, "--timeout", "60"])
+    assert receiver.wait(timeout=90) == 0, receiver.output()
+    assert publisher.wait(timeout=90) == 0, publisher.output()
 
     for entry, msg in zip(entries, messages.values(), strict=True):
         sent = Path(entry["payload"]).read_bytes()
