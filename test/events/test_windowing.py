@@ -1,4 +1,4 @@
-"""Windowing contract under adversarial batch boundaries; frame-synchronised windows."""
+"""Windowing contract under adversarial batch boundaries; frame-synchronised windows and FrameWindows."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from e2depth_ros.errors import ConfigError
+from e2depth_ros.evaluation.frame_windows import FrameWindows
 from e2depth_ros.events.windowing import FixedDurationWindower, FrameSyncWindower
 from e2depth_ros.types import EventBatch
 
@@ -164,3 +165,37 @@ def test_frame_sync_stamp_going_back_restarts():
     out += f.push(batch([25]))
     assert summary(out) == [(0, 1, 11, [5], False), (1, 9, 21, [], True)]
     assert f.discontinuities == 1
+
+
+#: FrameWindows (replay and training): 10 depth frames, 1 ms apart
+FRAME_STAMPS = np.arange(1, 11, dtype=np.int64) * 1_000_000  # 10 frames, 1 ms apart
+
+
+def frame_stream() -> np.ndarray:
+    """One event every 10 µs from the start of the first window to past the last stamp."""
+    return np.arange(0, 10_500_000, 10_000, dtype=np.int64) + 5_000
+
+
+def test_frame_windows_give_every_frame_its_window_once_whatever_the_batch_boundaries():
+    t = frame_stream()
+    cuts = np.sort(np.random.default_rng(0).choice(t.size, 17, replace=False))
+    clock = FrameWindows(FRAME_STAMPS)
+    windows = [w for part in np.split(t, cuts) for w in clock.push(batch(part))] + clock.flush()
+    assert [FrameWindows.frame_stamp(w) for w in windows] == FRAME_STAMPS.tolist()
+    for w, prev in zip(windows, [0, *FRAME_STAMPS[:-1]], strict=True):
+        want = t[(t > prev) & (t <= FrameWindows.frame_stamp(w))]
+        np.testing.assert_array_equal(w.events.t, want)
+
+
+def test_frame_windows_reset_reopens_at_the_first_frame_not_yet_emitted():
+    """Frames registered before the reset but not emitted are not lost: the first reopens the stream."""
+    t = frame_stream()
+    clock = FrameWindows(FRAME_STAMPS)
+    before = clock.push(batch(t[t < 3_500_000]))  # frames 1-3 emitted; frame 4 registered, still open
+    assert [FrameWindows.frame_stamp(w) for w in before] == FRAME_STAMPS[:3].tolist()
+    clock.reset()
+    after = clock.push(batch(t[t >= 3_600_000])) + clock.flush()
+    # frame 4 only reopens the stream (its events before the reset are gone); frames 5-10 all follow
+    assert [FrameWindows.frame_stamp(w) for w in after] == FRAME_STAMPS[4:].tolist()
+    first = after[0].events.t
+    assert first.min() > FRAME_STAMPS[3] and first.max() <= FRAME_STAMPS[4]
