@@ -8,6 +8,11 @@ It is split in the two halves a real-time driver needs:
   window and step the recurrent network; returns a :class:`DepthFrame` stamped
   with the window's end (event time, ns).
 
+Between windowing and voxelisation sits the camera stage (:mod:`e2depth_ros.camera`):
+with the input focal length known and a model that records its training camera,
+events go into the canonical camera's grid and the depth comes back at the
+sensor's size (:meth:`set_input_focal`; ``CameraSetup.mode`` ``off`` disables it).
+
 Call-order contract: ``ingest`` (and ``ingest_batch``, ``flush``, ``request_reset``,
 ``drop``) from one thread; ``infer`` from one (possibly other) thread, on windows
 in the order ``ingest`` returned them; a window that will never be inferred must
@@ -28,6 +33,7 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from e2depth_ros.camera import CameraSetup, CanonicalCamera
 from e2depth_ros.errors import ConfigError, DecodeError
 from e2depth_ros.events.voxel_grid import VoxelGridBuilder
 from e2depth_ros.events.windowing import DEFAULT_MAX_GAP_NS, FixedDurationWindower
@@ -46,6 +52,7 @@ RESET_TIME_BACKWARDS = "time_backwards"
 RESET_TIME_GAP = "time_gap"
 RESET_SENSOR_SIZE = "sensor_size"
 RESET_REQUESTED = "requested"
+RESET_CAMERA = "camera"
 
 #: (reason key, human-readable detail for the log line)
 Reason = tuple[str, str]
@@ -112,6 +119,8 @@ class DepthPipeline:
             of ``window_ns`` / ``max_gap_ns`` as in the node.  Replay passes
             :class:`~e2depth_ros.evaluation.frame_windows.FrameWindows` to get one window
             per ground-truth frame through the very same pipeline.
+        camera: canonical-camera settings; default ``auto`` with the estimator's training
+            camera and no input focal length yet (so no transform until one is set).
     """
 
     def __init__(
@@ -126,6 +135,7 @@ class DepthPipeline:
         height: int = 0,
         event_mask: bool = False,
         windower: Windower | None = None,
+        camera: CameraSetup | None = None,
     ) -> None:
         est_bins = getattr(estimator, "num_bins", num_bins)
         if est_bins != num_bins:
@@ -152,7 +162,9 @@ class DepthPipeline:
         self._size_change: Reason | None = None
         self._carried: list[tuple[int, Reason]] = []  # resets of dropped windows, by window sequence
         self._builder: VoxelGridBuilder | None = None
-        self._grid_size: tuple[int, int] | None = None
+        self._grid_key: tuple | None = None
+        self._camera_setup = camera or CameraSetup(model=getattr(estimator, "camera", None))
+        self._camera: CanonicalCamera | None = None
         self._stepped = False
 
     # ---- ingest side ---------------------------------------------------------------------
@@ -216,6 +228,25 @@ class DepthPipeline:
             if pending is not None and pending.reset_reason is not None:
                 self._carried.append((pending.seq, pending.reset_reason))
 
+    def set_input_focal(self, focal_px: float | None, source: str) -> None:
+        """The events' focal length in px (from a parameter, a CameraInfo, ...); applies from the next window.
+
+        A change of the resulting transform resets the recurrent state (reason ``camera``).
+        """
+        with self._lock:
+            self._camera_setup = self._camera_setup.with_input(focal_px, source)
+
+    @property
+    def camera_setup(self) -> CameraSetup:
+        with self._lock:
+            return self._camera_setup
+
+    def camera_description(self) -> dict:
+        """``CameraSetup.describe`` for the last sensor size seen (diagnostics, replay JSON)."""
+        with self._lock:
+            setup, size = self._camera_setup, self._sensor_size or (0, 0)
+        return setup.describe(*size)
+
     def _restart_stream(self, reason: Reason) -> None:
         """Caller holds the lock."""
         self._windower.reset()
@@ -268,11 +299,19 @@ class DepthPipeline:
                 reason = reason or due[-1][1]
         width = self._size[0] or window.events.width
         height = self._size[1] or window.events.height
-        if self._builder is None or self._grid_size != (width, height):
+        with self._lock:
+            setup = self._camera_setup
+        key = (width, height, setup)
+        if self._builder is None or self._grid_key != key:
             if self._builder is not None and reason is None:
-                reason = (RESET_SENSOR_SIZE, f"voxel grid size {self._grid_size} -> {(width, height)}")
-            self._builder = VoxelGridBuilder(self._num_bins, width, height, normalize=True)
-            self._grid_size = (width, height)
+                if self._grid_key[:2] != (width, height):
+                    reason = (RESET_SENSOR_SIZE, f"voxel grid size {self._grid_key[:2]} -> {(width, height)}")
+                else:
+                    reason = (RESET_CAMERA, setup.status())
+            self._camera = setup.for_sensor(width, height)
+            self._builder = _grid_builder(self._num_bins, width, height, self._camera)
+            self._grid_key = key
+            log.info("%s (sensor %dx%d)", setup.status(), width, height)
         did_reset = reason is not None and self._stepped
         if did_reset:
             self._estimator.reset()
@@ -283,6 +322,9 @@ class DepthPipeline:
                 self._counters.resets_by_reason[key] = self._counters.resets_by_reason.get(key, 0) + 1
         grid, dropped = self._builder.build(window)
         log_depth, depth_m = self._estimator.step(grid)
+        if self._camera is not None:
+            log_depth = self._camera.to_sensor(log_depth)
+            depth_m = self._estimator.encoding.to_metric(log_depth).astype(np.float32, copy=False)
         self._stepped = True
         extras: dict = {
             "window_index": window.index,
@@ -310,6 +352,13 @@ class DepthPipeline:
         if self._decoder is not None:
             snap.seq_gaps = self._decoder.seq_gaps
         return snap
+
+
+def _grid_builder(num_bins: int, width: int, height: int, camera: CanonicalCamera | None) -> VoxelGridBuilder:
+    """The voxel builder of the sensor's grid, or of the canonical camera's."""
+    if camera is None:
+        return VoxelGridBuilder(num_bins, width, height, normalize=True)
+    return VoxelGridBuilder(num_bins, camera.network_width, camera.network_height, normalize=True, pixel_map=camera)
 
 
 def _event_mask(events: EventBatch, width: int, height: int) -> np.ndarray:

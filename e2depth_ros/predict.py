@@ -6,7 +6,9 @@
 each window is voxelized (first/last event time scaling, bilinear in time) and
 normalised, as the official inference does.  The output has ``log_depth``
 (T, H, W float32 in (0, 1)), ``depth_m`` (T, H, W float32, metres) and, with
-``--events``, the ``voxels`` used.
+``--events``, the ``voxels`` used.  With ``--events`` and ``--focal-px``, windows go
+through the canonical-camera stage (voxels at the network's size, depth back at the
+sensor's); ``--voxels`` are fed as they are, so the transform cannot apply to them.
 """
 
 from __future__ import annotations
@@ -19,9 +21,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from e2depth_ros.camera.cli import add_camera_arguments
 from e2depth_ros.errors import E2DepthError
 
 if TYPE_CHECKING:
+    from e2depth_ros.camera import CanonicalCamera
     from e2depth_ros.model.estimator import DepthEstimator
 
 __all__ = ["events_file_to_voxels", "main", "predict_sequence"]
@@ -29,8 +33,12 @@ __all__ = ["events_file_to_voxels", "main", "predict_sequence"]
 log = logging.getLogger("e2depth.predict")
 
 
-def events_file_to_voxels(path: str | Path, num_bins: int, height: int, width: int) -> np.ndarray:
+def events_file_to_voxels(
+    path: str | Path, num_bins: int, height: int, width: int, camera: CanonicalCamera | None = None
+) -> np.ndarray:
     """One official-style event window file -> normalised voxel grid (num_bins, H, W) float32.
+
+    With ``camera``, the grid is the canonical camera's (network size).
 
     Raises:
         DecodeError: the file is not an (N, 4) numeric array.
@@ -47,19 +55,29 @@ def events_file_to_voxels(path: str | Path, num_bins: int, height: int, width: i
         msg = f"{path}: event window must be a numeric (N, 4) array [t, x, y, p], got {events.dtype} {events.shape}"
         raise DecodeError(msg)
     t, x, y, p = (events[:, i] for i in range(4))
-    grid, dropped = events_to_voxel_grid(x, y, t.astype(np.float64), p, num_bins, width, height)
+    if camera is not None:
+        grid, dropped = events_to_voxel_grid(
+            x, y, t.astype(np.float64), p, num_bins, camera.network_width, camera.network_height, pixel_map=camera
+        )
+    else:
+        grid, dropped = events_to_voxel_grid(x, y, t.astype(np.float64), p, num_bins, width, height)
     if dropped:
         log.warning("%s: %d events outside the %dx%d sensor dropped", path, dropped, width, height)
     return normalize_voxel_grid(grid)
 
 
-def predict_sequence(estimator: DepthEstimator, voxels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Step a :class:`DepthEstimator` over (T, B, H, W) from a fresh state -> (log_depth, depth_m), (T, H, W)."""
+def predict_sequence(
+    estimator: DepthEstimator, voxels: np.ndarray, camera: CanonicalCamera | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Step a :class:`DepthEstimator` over (T, B, h, w) from a fresh state -> (log_depth, depth_m), (T, H, W).
+
+    With ``camera`` the grids are the canonical camera's and the outputs are mapped back to the sensor.
+    """
     estimator.reset()
-    outputs = [estimator.step(voxel) for voxel in voxels]
-    log_depth = np.stack([o[0] for o in outputs]).astype(np.float32)
-    depth_m = np.stack([o[1] for o in outputs]).astype(np.float32)
-    return log_depth, depth_m
+    log_depth = np.stack([estimator.step(voxel)[0] for voxel in voxels]).astype(np.float32)
+    if camera is not None:
+        log_depth = camera.to_sensor(log_depth)
+    return log_depth, estimator.encoding.to_metric(log_depth).astype(np.float32)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -73,6 +91,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--output", required=True, help="output .npz")
     parser.add_argument("--height", type=int, default=260, help="sensor height in px for --events (default 260)")
     parser.add_argument("--width", type=int, default=346, help="sensor width in px for --events (default 346)")
+    add_camera_arguments(parser, camera_info=False)
     parser.add_argument("--precision", default="fp32", help="fp32 (reference) or a fast path, see docs/model.md")
     parser.add_argument("--device", default="cpu", help="cpu or cuda[:N]")
     return parser
@@ -85,7 +104,22 @@ def main(argv: list[str] | None = None) -> int:
     from e2depth_ros.model.estimator import DepthEstimator
 
     try:
+        from e2depth_ros.camera import CameraSetup
+
         estimator = DepthEstimator.from_checkpoint(args.checkpoint, device=args.device, precision=args.precision)
+        setup = CameraSetup.resolve(
+            mode=args.canonical_camera,
+            model=estimator.camera,
+            canonical_focal_px=args.canonical_focal_px,
+            focal_px=args.focal_px,
+            focal_source="--focal-px",
+            splat=args.splat,
+        )
+        camera = setup.for_sensor(args.width, args.height)
+        log.info("%s", setup.status())
+        if args.voxels is not None and camera is not None:
+            msg = "--focal-px with --voxels: the canonical camera maps events; give --events or --canonical-camera off"
+            raise ConfigError(msg)
         if args.voxels is not None:
             voxels = np.load(args.voxels, allow_pickle=False)
             if voxels.ndim != 4:
@@ -94,9 +128,9 @@ def main(argv: list[str] | None = None) -> int:
             voxels = voxels.astype(np.float32, copy=False)
         else:
             voxels = np.stack(
-                [events_file_to_voxels(p, estimator.num_bins, args.height, args.width) for p in args.events]
+                [events_file_to_voxels(p, estimator.num_bins, args.height, args.width, camera) for p in args.events]
             )
-        log_depth, depth_m = predict_sequence(estimator, voxels)
+        log_depth, depth_m = predict_sequence(estimator, voxels, camera)
         out = {"log_depth": log_depth, "depth_m": depth_m}
         if args.events is not None:
             out["voxels"] = voxels

@@ -20,6 +20,7 @@ import numpy as np
 from e2depth_ros.errors import BagError
 
 __all__ = [
+    "DEFAULT_CAMERA_INFO_TOPIC",
     "DEFAULT_DEPTH_TOPIC",
     "DEFAULT_EVENTS_TOPIC",
     "DepthImage",
@@ -32,6 +33,7 @@ log = logging.getLogger(__name__)
 
 DEFAULT_EVENTS_TOPIC = "/davis/left/events"
 DEFAULT_DEPTH_TOPIC = "/davis/left/depth_image_raw"
+DEFAULT_CAMERA_INFO_TOPIC = "/davis/left/camera_info"
 
 #: bag message type -> decoder type name (``msg_adapters``), per bag generation
 _EVENT_TYPES_ROS2 = {
@@ -40,6 +42,7 @@ _EVENT_TYPES_ROS2 = {
 }
 _EVENT_TYPES_ROS1 = {"dvs_msgs/msg/EventArray": "dvs_msgs/EventArray"}
 _IMAGE_TYPE = "sensor_msgs/msg/Image"
+_CAMERA_INFO_TYPES = ("sensor_msgs/msg/CameraInfo", "sensor_msgs/CameraInfo")
 
 
 @dataclass(frozen=True, slots=True)
@@ -184,6 +187,29 @@ class GroundTruthBag:
         """Only the depth images, in bag order."""
         for _, _, raw in self._messages(self._depth):
             yield self._depth_image(raw)
+
+    def camera_focal_px(self, topic: str = DEFAULT_CAMERA_INFO_TOPIC) -> float | None:
+        """Focal length (px) of the first ``sensor_msgs/CameraInfo`` on ``topic``; None if the bag has none.
+
+        MVSEC bags carry ``/davis/left/camera_info`` next to the events; an all-zero ``K``
+        (uncalibrated) also gives None.
+        """
+        from e2depth_ros.camera import focal_from_camera_matrix
+        from e2depth_ros.errors import ConfigError
+
+        conns = [c for c in self._reader.connections if c.topic == topic and c.msgtype in _CAMERA_INFO_TYPES]
+        for conn, _, raw in self._messages(conns[:1]):
+            try:
+                info = self._reader.deserialize(raw, conn.msgtype)
+                k = info.k if hasattr(info, "k") else info.K
+                return focal_from_camera_matrix(np.asarray(k, dtype=np.float64).ravel())
+            except (ConfigError, AttributeError) as err:
+                msg = f"bag {str(self.path)!r}: unusable camera_info on {topic!r}: {err}"
+                raise BagError(msg) from err
+            except Exception as err:
+                msg = f"cannot deserialise a camera_info in {str(self.path)!r}: {err}"
+                raise BagError(msg) from err
+        return None
 
     def depth_stamps(self) -> np.ndarray:
         """(F,) int64 header stamps of the depth images, sorted (a first pass over the depth topic)."""

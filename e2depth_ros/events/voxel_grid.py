@@ -10,22 +10,34 @@ with ``np.bincount`` on flat indices in float64 and round once to float32,
 which is faster and at least as accurate (differences are float32 rounding of
 the sequential sums).  Unlike the official code, events outside the sensor are
 dropped and counted instead of being written into other cells.
+
+A ``pixel_map`` (the canonical-camera stage, :class:`~e2depth_ros.camera.CanonicalCamera`)
+sends each event to one or more cells of another grid with weights that multiply its
+contribution; without one, the grid is the sensor's and nothing changes.
 """
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, Protocol
 
 import numpy as np
 
 from e2depth_ros.errors import ConfigError
 from e2depth_ros.types import Window
 
-__all__ = ["VoxelGridBuilder", "events_to_voxel_grid", "normalize_voxel_grid"]
+__all__ = ["PixelMap", "VoxelGridBuilder", "events_to_voxel_grid", "normalize_voxel_grid"]
 
 TimeNorm = Literal["events", "window"]
 #: below ``cells / SMALL_INPUT_RATIO`` events one flat bincount beats per-bin runs
 SMALL_INPUT_RATIO = 4
+
+
+class PixelMap(Protocol):
+    """Sensor pixels -> grid cells: ``(cells (N, k) flat intp, weights (N, k) or None, inside (N,) or None)``."""
+
+    def map_pixels(
+        self, x: np.ndarray, y: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]: ...
 
 
 def _check_geometry(num_bins: int, width: int, height: int) -> None:
@@ -79,6 +91,7 @@ def events_to_voxel_grid(
     height: int,
     *,
     t_range: tuple[int | float, int | float] | None = None,
+    pixel_map: PixelMap | None = None,
 ) -> tuple[np.ndarray, int]:
     """Voxel grid of N events and the number of out-of-bounds events dropped.
 
@@ -89,6 +102,8 @@ def events_to_voxel_grid(
         num_bins, width, height: grid shape B, W, H.
         t_range: normalise time by these window bounds ``(t_start, t_end)``
             instead of the first and last event of the input.
+        pixel_map: where each event lands in the (``width`` x ``height``) grid and with
+            which weights; it also says which events are outside the sensor.
 
     Returns:
         ``(grid, dropped)``: float32 (B, H, W) and the count of events with
@@ -109,17 +124,30 @@ def events_to_voxel_grid(
     span = t1 - t0
     if span == 0:
         span = 1
-    pix, inside = _pixel_index(x, y, width, height)
+    weights = None
+    if pixel_map is None:
+        pix, inside = _pixel_index(x, y, width, height)
+    else:
+        pix, weights, inside = pixel_map.map_pixels(x, y)
     pol = np.asarray(p)
     dropped = 0
     if inside is not None:
         dropped = n - int(np.count_nonzero(inside))
-        pix, t, pol = (np.compress(inside, a) for a in (pix, t, pol))
+        pix, t, pol = (np.compress(inside, a, axis=0) for a in (pix, t, pol))
+        if weights is not None:
+            weights = np.compress(inside, weights, axis=0)
     ts = np.empty(t.shape[0], np.float64)
     np.subtract(t, t0, out=ts, casting="unsafe")  # exact difference in t's dtype, then one cast
     ts *= num_bins - 1
     ts /= float(span)
     sign = _signs(pol)
+    if pix.ndim == 2:  # k cells per event, repeated in place so that time order survives
+        taps = pix.shape[1]
+        pix = pix.reshape(-1)
+        ts = np.repeat(ts, taps)
+        sign = np.repeat(sign, taps)
+        if weights is not None:
+            sign *= weights.reshape(-1)
     # per-bin runs pay off when events outnumber cells; small or unsorted inputs take one flat bincount
     if ts.size * SMALL_INPUT_RATIO < num_bins * hw or bool((ts[1:] < ts[:-1]).any()):
         acc = _accumulate_flat(ts, sign, pix, num_bins, hw)
@@ -201,6 +229,7 @@ class VoxelGridBuilder:
     ``time_norm="events"`` is the official behaviour (first/last event of the
     window); ``"window"`` normalises by the window bounds, so that bin b always
     covers the same fraction of the 50 ms and a sparse window is not stretched.
+    With a ``pixel_map`` (canonical camera), ``width`` x ``height`` is the network grid.
     """
 
     def __init__(
@@ -210,6 +239,7 @@ class VoxelGridBuilder:
         height: int = 260,
         normalize: bool = True,
         time_norm: TimeNorm = "events",
+        pixel_map: PixelMap | None = None,
     ) -> None:
         _check_geometry(num_bins, width, height)
         if time_norm not in ("events", "window"):
@@ -220,13 +250,14 @@ class VoxelGridBuilder:
         self.height = height
         self.normalize = normalize
         self.time_norm = time_norm
+        self.pixel_map = pixel_map
 
     def build(self, window: Window) -> tuple[np.ndarray, int]:
         """(grid, dropped) for one window; events outside this builder's geometry are dropped."""
         ev = window.events
         t_range = (window.t_start_ns, window.t_end_ns) if self.time_norm == "window" else None
         grid, dropped = events_to_voxel_grid(
-            ev.x, ev.y, ev.t, ev.p, self.num_bins, self.width, self.height, t_range=t_range
+            ev.x, ev.y, ev.t, ev.p, self.num_bins, self.width, self.height, t_range=t_range, pixel_map=self.pixel_map
         )
         if self.normalize:
             grid = normalize_voxel_grid(grid)

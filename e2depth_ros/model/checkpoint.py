@@ -6,7 +6,8 @@ Layouts read (all ``torch.save`` pickles, loaded with ``weights_only=True``):
   optimizer, monitor_best, config}``; hyper-parameters in ``config['model']``.
 * ``official_compressed``: ``scripts/compress_model.py``'s ``{arch, state_dict, model}``.
 * ``e2depth_ros``: ours, ``{format, format_version, arch, model, state_dict,
-  depth_encoding, meta}``.  It is a superset of the compressed layout, so the
+  depth_encoding, meta}`` and, optionally, ``camera`` (the training camera:
+  ``{canonical_focal_px, sensor: [w, h]}``).  It is a superset of the compressed layout, so the
   official ``load_model`` reads it too.
 
 The official loader does ``eval(arch)``; here ``arch`` is only compared with the
@@ -29,6 +30,7 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
+from e2depth_ros.camera.intrinsics import OFFICIAL_CAMERA, ModelCamera
 from e2depth_ros.depth_encoding import DepthEncoding
 from e2depth_ros.errors import CheckpointError, ConfigError
 from e2depth_ros.model.config import ModelConfig
@@ -67,7 +69,12 @@ for _mod in ("numpy._core.multiarray", "numpy.core.multiarray"):
 
 @dataclass(frozen=True, slots=True)
 class LoadedCheckpoint:
-    """A network ready for ``eval()``, with everything the file said about it."""
+    """A network ready for ``eval()``, with everything the file said about it.
+
+    ``camera`` is the training camera: from the file's ``camera`` entry, the documented
+    :data:`~e2depth_ros.camera.OFFICIAL_CAMERA` for official layouts, None for our files
+    written before cameras were recorded (no canonical transform for those).
+    """
 
     model: E2DepthNet
     config: ModelConfig
@@ -76,6 +83,7 @@ class LoadedCheckpoint:
     layout: Layout = "e2depth_ros"
     path: str = ""
     sha256: str = ""
+    camera: ModelCamera | None = None
 
 
 def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> LoadedCheckpoint:
@@ -115,6 +123,7 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
 
     encoding = DepthEncoding()
     meta: dict = {}
+    camera: ModelCamera | None = OFFICIAL_CAMERA
     if layout == "e2depth_ros":
         try:
             encoding = DepthEncoding(**raw.get("depth_encoding", {}))
@@ -122,11 +131,16 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
             msg = f"{path}: bad depth_encoding {raw.get('depth_encoding')!r}: {err}"
             raise CheckpointError(msg) from err
         meta = dict(raw.get("meta") or {})
+        try:
+            camera = ModelCamera.from_dict(raw["camera"]) if raw.get("camera") is not None else None
+        except ConfigError as err:
+            msg = f"{path}: {err}"
+            raise CheckpointError(msg) from err
     else:
         meta = {k: raw[k] for k in ("epoch", "monitor_best") if k in raw}
     sha = state_dict_sha256(state_dict)
     log.info("loaded %s checkpoint %s (%s, weights sha256 %s)", layout, path, config, sha[:12])
-    return LoadedCheckpoint(model, config, encoding, meta, layout, str(path), sha)
+    return LoadedCheckpoint(model, config, encoding, meta, layout, str(path), sha, camera)
 
 
 def check_state_dict(model: torch.nn.Module, state_dict: dict[str, torch.Tensor], *, source: str) -> None:
@@ -183,12 +197,14 @@ def save_checkpoint(
     *,
     encoding: DepthEncoding | None = None,
     meta: dict | None = None,
+    camera: ModelCamera | None = None,
 ) -> str:
     """Write our layout atomically; returns the weights' sha256.
 
     ``meta`` is provenance (e.g. ``data``, ``steps``, ``metrics``) and must be
     JSON-serialisable so that ``weights_only`` loading accepts it; ``git_sha``,
-    ``torch_version`` and ``weights_sha256`` are added when absent.
+    ``torch_version`` and ``weights_sha256`` are added when absent.  ``camera`` is
+    the training camera (canonical focal length), written as the ``camera`` entry.
     """
     encoding = encoding or DepthEncoding()
     try:
@@ -210,6 +226,8 @@ def save_checkpoint(
         "depth_encoding": {"max_depth": encoding.max_depth, "alpha": encoding.alpha},
         "meta": meta,
     }
+    if camera is not None:
+        payload["camera"] = camera.to_dict()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     # a unique name opened exclusively: atomic like mkstemp, but with the umask's mode (checkpoints get shipped)

@@ -16,6 +16,7 @@ from e2depth_ros.model.backends import Backend, make_backend
 from e2depth_ros.model.padding import CropParameters
 
 if TYPE_CHECKING:
+    from e2depth_ros.camera import ModelCamera
     from e2depth_ros.model.network import E2DepthNet
 
 __all__ = ["DepthEstimator"]
@@ -40,11 +41,14 @@ class DepthEstimator:
         device: str | torch.device = "cpu",
         precision: str = "fp32",
         encoding: DepthEncoding | None = None,
+        camera: ModelCamera | None = None,
     ) -> None:
         self.device = _resolve_device(device)
         self.precision = precision
         self.config = model.config
         self.encoding = encoding or DepthEncoding()
+        #: the training camera (canonical focal length) the pipeline maps inputs into; None = unknown
+        self.camera = camera
         if self.device.type == "cuda":
             torch.backends.cuda.matmul.allow_tf32 = False
             torch.backends.cudnn.allow_tf32 = False
@@ -62,7 +66,7 @@ class DepthEstimator:
         from e2depth_ros.model.checkpoint import load_checkpoint
 
         loaded = load_checkpoint(path)
-        return cls(loaded.model, device=device, precision=precision, encoding=loaded.encoding)
+        return cls(loaded.model, device=device, precision=precision, encoding=loaded.encoding, camera=loaded.camera)
 
     @property
     def num_bins(self) -> int:

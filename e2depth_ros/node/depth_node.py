@@ -33,6 +33,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from e2depth_ros.camera import CameraSetup, focal_from_camera_matrix
 from e2depth_ros.errors import CheckpointError, ConfigError, DecodeError, E2DepthError
 from e2depth_ros.node.camera_info import camera_info_for, load_camera_info
 from e2depth_ros.node.image_conversion import colorize_log_depth, depth_image, header, mask_invalid, rgb_image
@@ -131,7 +132,22 @@ def load_estimator(cfg: NodeConfig, logger: RcutilsLogger) -> DepthEstimator:
     precision = resolve_precision(cfg.precision, cfg.device)
     if cfg.precision == AUTO:
         logger.info(f"precision auto: running {precision} on {cfg.device}")
-    return DepthEstimator(model, device=cfg.device, precision=precision, encoding=encoding)
+    camera = loaded.camera if path is not None else None
+    return DepthEstimator(model, device=cfg.device, precision=precision, encoding=encoding, camera=camera)
+
+
+def camera_setup(cfg: NodeConfig, estimator: DepthEstimator, info: CameraInfo | None, source: str) -> CameraSetup:
+    """The canonical-camera settings: ``focal_px`` first, then the CameraInfo, else no input focal."""
+    return CameraSetup.resolve(
+        mode=cfg.canonical_camera,
+        model=estimator.camera,
+        canonical_focal_px=cfg.canonical_focal_px,
+        focal_px=cfg.focal_px,
+        focal_source="focal_px parameter",
+        camera_focal_px=focal_from_camera_matrix(info.k) if info is not None else None,
+        camera_source=source,
+        splat=cfg.splat,
+    )
 
 
 class DepthNode(Node):
@@ -160,8 +176,12 @@ class DepthNode(Node):
         if cfg.events_type != "auto":
             _message_class(cfg.events_type)  # fail at startup when the interface package is missing
         self._estimator = load_estimator(cfg, self.get_logger())
+        self._camera_setup = camera_setup(cfg, self._estimator, self._camera_info, "camera_info_file")
+        self.get_logger().info(self._camera_setup.status())
         if cfg.width and cfg.height:
-            self._estimator.warmup(cfg.height, cfg.width)
+            cam = self._camera_setup.for_sensor(cfg.width, cfg.height)
+            size = (cam.network_height, cam.network_width) if cam else (cfg.height, cfg.width)
+            self._estimator.warmup(*size)
 
         qos = output_qos()
         self._depth_pub = self.create_publisher(Image, "~/depth", qos)
@@ -209,6 +229,7 @@ class DepthNode(Node):
             width=cfg.width,
             height=cfg.height,
             event_mask=cfg.mask_no_events,
+            camera=self._camera_setup,
         )
         self._events_type = type_name
         qos = events_qos(cfg.reliability, cfg.qos_depth)
@@ -282,6 +303,19 @@ class DepthNode(Node):
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         self._camera_info = msg
+        if self._cfg.focal_px:
+            return  # the parameter wins over the topic
+        try:
+            setup = camera_setup(self._cfg, self._estimator, msg, f"camera_info {self._cfg.camera_info_topic}")
+        except ConfigError as err:
+            self.get_logger().warning(f"ignoring a camera_info: {err}", throttle_duration_sec=10.0)
+            return
+        if setup == self._camera_setup:
+            return
+        self._camera_setup = setup
+        self.get_logger().info(setup.status())
+        if self._pipeline is not None:
+            self._pipeline.set_input_focal(setup.input_focal_px, setup.input_source)
 
     def _after_set_parameters(self, params: list[Parameter]) -> None:
         """Apply accepted changes (rclpy has checked type and read-only before)."""
@@ -351,6 +385,7 @@ class DepthNode(Node):
             events_type=self._events_type,
             last_stamp_ns=self._last_stamp_ns,
             uptime_s=time.monotonic() - self._started,
+            camera=self._pipeline.camera_description() if self._pipeline is not None else self._camera_setup.describe(),
         )
 
     def close(self) -> None:

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
+from e2depth_ros.camera import CAMERA_MODES, SPLAT_MODES
 from e2depth_ros.depth_encoding import DEFAULT_ALPHA, DEFAULT_MAX_DEPTH_M
 from e2depth_ros.errors import ConfigError
 from e2depth_ros.node.inference_worker import BACKLOG_POLICIES
@@ -101,6 +102,23 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("qos_depth", DEFAULT_EVENTS_DEPTH, "QoS KEEP_LAST depth of the event subscription", low=1, high=100000),
     ParamSpec("camera_info_topic", "", "sensor_msgs/CameraInfo to republish on ~/camera_info with the depth header"),
     ParamSpec("camera_info_file", "", "camera_calibration YAML to publish on ~/camera_info with the depth header"),
+    ParamSpec(
+        "canonical_camera",
+        "auto",
+        "auto = run the network in the checkpoint's training camera when both focal lengths are known; off = never",
+        choices=CAMERA_MODES,
+    ),
+    ParamSpec(
+        "focal_px", 0.0, "input focal length in px; 0 = from camera_info_topic / camera_info_file", low=0.0, high=1e5
+    ),
+    ParamSpec(
+        "canonical_focal_px",
+        0.0,
+        "override the checkpoint's training focal length (px); 0 = as recorded",
+        low=0.0,
+        high=1e5,
+    ),
+    ParamSpec("splat", "area", "sub-pixel placement of events in the canonical grid", choices=SPLAT_MODES),
     ParamSpec("stats_period_s", 5.0, "period of ~/stats, /diagnostics and the log line (s)", low=0.05, high=3600.0),
 )
 
@@ -134,6 +152,10 @@ class NodeConfig:
     qos_depth: int
     camera_info_topic: str
     camera_info_file: str
+    canonical_camera: str
+    focal_px: float
+    canonical_focal_px: float
+    splat: str
     stats_period_s: float
 
     @property

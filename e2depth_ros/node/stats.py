@@ -73,11 +73,17 @@ def stats_dict(
     events_type: str,
     last_stamp_ns: int | None,
     uptime_s: float,
+    camera: dict | None = None,
 ) -> dict:
-    """Everything a user or a test needs to see that the node is healthy (JSON-ready)."""
+    """Everything a user or a test needs to see that the node is healthy (JSON-ready).
+
+    ``camera``: the canonical-camera state (``CameraSetup.describe``: focal lengths, scale,
+    network resolution), published as the ``camera`` entry.
+    """
     counters = asdict(pipeline) if pipeline is not None else {}
     return {
         "events_type": events_type,
+        "camera": camera or {},
         **counters,
         "published": published,
         "inference_failures": worker.failed,
@@ -111,7 +117,13 @@ def diagnostic_status(stats: dict, previous: dict | None, *, name: str, hardware
         level, message = DiagnosticStatus.WARN, "malformed event messages dropped"
     if grew("inference_failures") or grew("internal_errors"):
         level, message = DiagnosticStatus.ERROR, "inference or callback failures"
-    values = [KeyValue(key=k, value=str(v)) for k, v in sorted(stats.items())]
+    flat: dict = {}
+    for key, value in stats.items():
+        if isinstance(value, dict):  # one level of nesting (camera, resets_by_reason) as dotted keys
+            flat.update({f"{key}.{k}": v for k, v in value.items()})
+        else:
+            flat[key] = value
+    values = [KeyValue(key=k, value=str(v)) for k, v in sorted(flat.items())]
     return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id, values=values)
 
 

@@ -14,6 +14,7 @@ import logging
 import sys
 from pathlib import Path
 
+from e2depth_ros.camera.cli import add_camera_arguments
 from e2depth_ros.errors import E2DepthError
 from e2depth_ros.evaluation.bag import DEFAULT_DEPTH_TOPIC, DEFAULT_EVENTS_TOPIC
 from e2depth_ros.evaluation.metrics import format_table
@@ -46,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--crop-ymax", type=int, default=0, help="score only the top N rows (official --crop_ymax)")
     p.add_argument("--max-frames", type=int, default=0, help="stop after N scored frames (0 = whole bag)")
+    add_camera_arguments(p)
     p.add_argument("--precision", default="fp32", help="estimator precision path (see e2depth bench)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
@@ -64,6 +66,14 @@ def report(result: ReplayResult) -> str:
         f"(unmatched GT {result.unmatched_gt}, max |offset| {result.max_abs_offset_ms:.3f} ms, "
         f"decode errors {result.decode_errors}), {result.wall_s:.1f} s"
     )
+    cam = result.camera
+    if cam:
+        head += (
+            f"\ncamera: {'canonical transform' if cam.get('applied') else 'no transform'}, input f "
+            f"{cam.get('input_focal_px')} px ({cam.get('input_focal_source')}), canonical f "
+            f"{cam.get('canonical_focal_px')} px, scale {cam.get('scale', 1.0):.4f}, network "
+            f"{cam.get('network_resolution')}"
+        )
     return head + "\n" + format_table(result.metrics)
 
 
@@ -84,6 +94,11 @@ def main(argv: list[str] | None = None) -> int:
             crop_ymax=args.crop_ymax,
             max_frames=args.max_frames,
             keep_predictions=args.save_predictions is not None,
+            canonical_camera=args.canonical_camera,
+            focal_px=args.focal_px,
+            canonical_focal_px=args.canonical_focal_px,
+            camera_info_topic=args.camera_info_topic,
+            splat=args.splat,
         )
         with torch_threads(args.threads):
             result = replay_bag(args.bag, estimator, config)

@@ -12,6 +12,10 @@ Two synchronisation modes:
   with the nearest stamp within the tolerance (half a window by default).
 
 Pairs are matched by stamp (:class:`TimestampMatcher`), never by index.
+
+Both modes run the pipeline's canonical-camera stage: the input focal length is
+``focal_px`` if set, else the bag's camera_info topic (MVSEC: ``/davis/left/camera_info``),
+else none (no transform, one log line).  Depth is scored at the sensor's size.
 """
 
 from __future__ import annotations
@@ -23,8 +27,15 @@ from pathlib import Path
 
 import numpy as np
 
+from e2depth_ros.camera import CAMERA_MODES, CameraSetup
 from e2depth_ros.errors import ConfigError, DecodeError
-from e2depth_ros.evaluation.bag import DEFAULT_DEPTH_TOPIC, DEFAULT_EVENTS_TOPIC, DepthImage, GroundTruthBag
+from e2depth_ros.evaluation.bag import (
+    DEFAULT_CAMERA_INFO_TOPIC,
+    DEFAULT_DEPTH_TOPIC,
+    DEFAULT_EVENTS_TOPIC,
+    DepthImage,
+    GroundTruthBag,
+)
 from e2depth_ros.evaluation.frame_windows import FrameWindows
 from e2depth_ros.evaluation.metrics import CUTOFFS_M, MetricAccumulator
 from e2depth_ros.replay.matching import Match, TimestampMatcher
@@ -43,6 +54,8 @@ class ReplayConfig:
     ``tolerance_ms`` None = 1 ms for ``frames`` (stamps coincide) and half a window for
     ``fixed``.  ``crop_ymax`` > 0 keeps only the top rows for scoring (official
     ``--crop_ymax``).  ``max_frames`` > 0 scores exactly that many frames (fewer if the bag has fewer) and stops.
+    ``canonical_camera``, ``focal_px`` (0 = from ``camera_info_topic``), ``canonical_focal_px``
+    (0 = the checkpoint's) and ``splat`` configure the canonical-camera stage.
     """
 
     events_topic: str = DEFAULT_EVENTS_TOPIC
@@ -54,8 +67,19 @@ class ReplayConfig:
     crop_ymax: int = 0
     max_frames: int = 0
     keep_predictions: bool = False
+    canonical_camera: str = "auto"
+    focal_px: float = 0.0
+    canonical_focal_px: float = 0.0
+    camera_info_topic: str = DEFAULT_CAMERA_INFO_TOPIC
+    splat: str = "area"
 
     def __post_init__(self) -> None:
+        if self.canonical_camera not in CAMERA_MODES:
+            msg = f"canonical_camera must be one of {CAMERA_MODES}, got {self.canonical_camera!r}"
+            raise ConfigError(msg)
+        if self.focal_px < 0 or self.canonical_focal_px < 0:
+            msg = f"focal lengths must be > 0 px (0 = unset), got {self.focal_px} and {self.canonical_focal_px}"
+            raise ConfigError(msg)
         if self.sync not in SYNC_MODES:
             msg = f"sync must be one of {SYNC_MODES}, got {self.sync!r}"
             raise ConfigError(msg)
@@ -92,6 +116,7 @@ class ReplayResult:
     wall_s: float = 0.0
     metrics: dict = field(default_factory=dict)
     pipeline: dict = field(default_factory=dict)
+    camera: dict = field(default_factory=dict)
     predictions_kept: list[Match] = field(default_factory=list, repr=False)
 
     def as_dict(self) -> dict:
@@ -150,12 +175,23 @@ def replay_bag(path: str | Path, estimator: object, config: ReplayConfig | None 
     with GroundTruthBag(path, events_topic=cfg.events_topic, depth_topic=cfg.depth_topic) as bag:
         result = ReplayResult(str(path), cfg.sync, bag.events_type)
         frame_sync = cfg.sync == "frames"
+        camera = CameraSetup.resolve(
+            mode=cfg.canonical_camera,
+            model=getattr(estimator, "camera", None),
+            canonical_focal_px=cfg.canonical_focal_px,
+            focal_px=cfg.focal_px,
+            focal_source="--focal-px",
+            camera_focal_px=bag.camera_focal_px(cfg.camera_info_topic) if not cfg.focal_px else None,
+            camera_source=f"bag {cfg.camera_info_topic}",
+            splat=cfg.splat,
+        )
         pipeline = DepthPipeline(
             estimator,
             events_type=bag.events_type,
             window_ns=window_ns,
             num_bins=estimator.num_bins,
             windower=FrameWindows(bag.depth_stamps()) if frame_sync else None,
+            camera=camera,
         )
 
         def windows_of(raw: bytes) -> list:
@@ -195,6 +231,7 @@ def replay_bag(path: str | Path, estimator: object, config: ReplayConfig | None 
     result.messages = counters.messages
     result.decode_errors = counters.decode_errors
     result.predictions_kept = scorer.kept
+    result.camera = pipeline.camera_description()
     result.wall_s = time.perf_counter() - t0
     log.info(
         "replayed %s: %d predictions, %d/%d ground-truth frames scored in %.1f s",

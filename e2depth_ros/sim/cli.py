@@ -2,7 +2,9 @@
 
 Writes ``OUT/{train,val,test}/seq_NNN/`` shards (and/or ``.../bag`` mcap bags) and
 ``OUT/dataset.json``.  The output depends only on the arguments and ``--seed``,
-not on ``--workers``.
+not on ``--workers``.  ``--config FILE`` generates several such datasets, one per
+entry of the file's ``datasets`` mapping, into ``OUT/<name>/`` (the reproducible
+recipe of a training set, e.g. ``params/sim_dataset.yaml``).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import numpy as np
 
 from e2depth_ros.errors import E2DepthError
 from e2depth_ros.sim.generate import SequenceSpec, simulate_sequence
-from e2depth_ros.sim.scene import LIGHTING, SceneConfig, camera_from_hfov
+from e2depth_ros.sim.scene import LAYOUTS, LIGHTING, SceneConfig, camera_from_hfov
 from e2depth_ros.sim.shards import SPLITS, write_sequence
 
 __all__ = ["ProgressBar", "assign_splits", "build_parser", "main"]
@@ -72,6 +74,9 @@ def assign_splits(n: int) -> list[str]:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="e2depth simulate", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, required=True, help="output dataset directory (must be empty or absent)")
+    p.add_argument(
+        "--config", type=Path, help="YAML recipe: {seed: N, datasets: {name: {option: value, ...}}} -> OUT/<name>/"
+    )
     p.add_argument("--sequences", type=int, default=None, help="sequence count (default 10; 3 with --fixture)")
     p.add_argument("--seconds", type=float, default=None, help="seconds per sequence (default 10; 1 with --fixture)")
     p.add_argument("--seed", type=int, default=0, help="dataset seed; sequence i uses SeedSequence([seed, i])")
@@ -85,6 +90,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, nargs=2, default=(3.0, 15.0), metavar=("MIN", "MAX"), help="ego speed m/s")
     p.add_argument("--no-stops", action="store_true", help="never stop the ego vehicle")
     p.add_argument("--lighting", choices=("random", *LIGHTING), default="random", help="lighting preset")
+    p.add_argument("--layout", choices=("random", *LAYOUTS), default="street", help="street layout (scene type)")
+    p.add_argument(
+        "--camera-height", type=float, nargs=2, default=(1.2, 1.8), metavar=("MIN", "MAX"), help="camera height in m"
+    )
+    p.add_argument(
+        "--variety",
+        action="store_true",
+        help="wider draws: heading wiggle, camera pitch, hot pixels, refractory spread, threshold drift",
+    )
     p.add_argument(
         "--contrast",
         type=float,
@@ -127,7 +141,12 @@ def _specs(args: argparse.Namespace) -> list[SequenceSpec]:
     focal = args.focal
     if args.hfov is not None:
         focal = camera_from_hfov(width, height, args.hfov).fx
-    scene = SceneConfig(texture_size=base["texture_size"], lighting=args.lighting)
+    scene = SceneConfig(
+        texture_size=base["texture_size"],
+        lighting=args.lighting,
+        layout=args.layout,
+        camera_height_m=tuple(args.camera_height),
+    )
     return [
         SequenceSpec(
             index=i,
@@ -147,6 +166,7 @@ def _specs(args: argparse.Namespace) -> list[SequenceSpec]:
             min_substeps=args.min_substeps,
             max_substeps=args.max_substeps,
             supersample=args.supersample,
+            variety=args.variety,
         )
         for i in range(n)
     ]
@@ -191,6 +211,7 @@ def run(args: argparse.Namespace) -> dict:
                 "num_events": meta["num_events"],
                 "frames": len(sim.stamps_ns),
                 "lighting": meta["lighting"],
+                "layout": meta["layout"],
                 "seconds": spec.seconds,
             }
         )
@@ -215,11 +236,55 @@ def run(args: argparse.Namespace) -> dict:
     return dataset
 
 
+def recipe_argvs(path: Path, out: Path, extra: list[str]) -> dict[str, list[str]]:
+    """``--config`` file -> {dataset name: simulate argv} (``extra``: options given on the command line).
+
+    Keys are option names with ``_`` for ``-``; ``true`` is a flag, a list gives several values.
+    """
+    import yaml
+
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as err:
+        msg = f"{path}: cannot read the simulate recipe: {err}"
+        raise E2DepthError(msg) from err
+    if not isinstance(doc, dict) or not isinstance(doc.get("datasets"), dict) or not doc["datasets"]:
+        msg = f"{path}: a recipe needs a non-empty 'datasets' mapping of name -> options"
+        raise E2DepthError(msg)
+    known = {a.dest for a in build_parser()._actions}
+    argvs = {}
+    for name, options in doc["datasets"].items():
+        options = {"seed": doc.get("seed", 0), **(options or {})}
+        argv = ["--out", str(out / str(name))]
+        for key, value in options.items():
+            if key not in known or key in ("out", "config"):
+                msg = f"{path}: dataset {name!r} has unknown option {key!r}"
+                raise E2DepthError(msg)
+            flag = "--" + key.replace("_", "-")
+            if value is True:
+                argv.append(flag)
+            elif isinstance(value, list):
+                argv += [flag, *map(str, value)]
+            elif value is not False and value is not None:
+                argv += [flag, str(value)]
+        argvs[str(name)] = argv + extra
+    return argvs
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``e2depth simulate``; returns the exit status."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
+        if args.config is not None:
+            extra = [a for a in ("--quiet",) if getattr(args, a[2:])]
+            if args.workers is not None:
+                extra += ["--workers", str(args.workers)]
+            for name, sub in recipe_argvs(args.config, args.out, extra).items():
+                log.warning("simulate recipe %s: dataset %s", args.config, name)
+                run(build_parser().parse_args(sub))
+            return 0
         run(args)
     except (E2DepthError, ValueError) as exc:
         print(f"e2depth simulate: {exc}", file=sys.stderr)

@@ -9,6 +9,12 @@ period drops events closer than ``refractory_ns`` to the pixel's previous event
 Timestamps are on a 1 us grid by default, like a DAVIS.
 Leak drifts the reference down so static pixels fire rare ON events; shot noise
 adds independent events of random polarity (rates in Hz per pixel).
+
+DAVIS-like defects beyond that, all off by default: hot pixels (a fixed random
+set of pixels firing at ``hot_pixel_hz`` whatever the scene does), a per-pixel
+spread of the refractory period (log-normal, ``refractory_spread`` its sigma) and
+a slow global drift of both thresholds (bias/temperature drift:
+``C(t) = C (1 + threshold_drift sin(2 pi t / drift_period_s + phase))``).
 """
 
 from __future__ import annotations
@@ -39,18 +45,30 @@ class EventModelConfig:
     leak_hz: float = 0.0
     log_eps: float = 1e-3
     resolution_ns: int = 1000
+    hot_pixel_fraction: float = 0.0
+    hot_pixel_hz: float = 0.0
+    refractory_spread: float = 0.0
+    threshold_drift: float = 0.0
+    drift_period_s: float = 5.0
 
     def __post_init__(self) -> None:
         for name in ("c_pos", "c_neg"):
             if not 0.01 <= getattr(self, name) <= 2.0:
                 msg = f"{name} must be within [0.01, 2.0] log units, got {getattr(self, name)}"
                 raise ConfigError(msg)
-        for name in ("sigma", "refractory_ns", "shot_noise_hz", "leak_hz"):
+        for name in ("sigma", "refractory_ns", "shot_noise_hz", "leak_hz", "hot_pixel_hz", "refractory_spread"):
             if getattr(self, name) < 0:
                 msg = f"{name} must be >= 0, got {getattr(self, name)}"
                 raise ConfigError(msg)
         if self.resolution_ns < 1:
             msg = f"resolution_ns must be >= 1, got {self.resolution_ns}"
+            raise ConfigError(msg)
+        if not 0.0 <= self.hot_pixel_fraction <= 0.01:
+            msg = f"hot_pixel_fraction must be within [0, 0.01], got {self.hot_pixel_fraction}"
+            raise ConfigError(msg)
+        if not 0.0 <= self.threshold_drift < 0.5 or self.drift_period_s <= 0:
+            got = f"{self.threshold_drift}, {self.drift_period_s}"
+            msg = f"threshold_drift must be in [0, 0.5) and drift_period_s > 0, got {got}"
             raise ConfigError(msg)
         if self.log_eps <= 0:
             msg = f"log_eps must be > 0, got {self.log_eps}"
@@ -82,6 +100,14 @@ class EventSimulator:
         self.c_neg = np.maximum(rng.normal(config.c_neg, config.sigma, self.ref.size), floor)
         self.leak = config.leak_hz * self.c_pos
         self.last_ns = np.full(self.ref.size, np.iinfo(np.int64).min // 2, np.int64)
+        self.refractory = np.full(self.ref.size, config.refractory_ns, np.int64)
+        if config.refractory_spread > 0 and config.refractory_ns > 0:
+            spread = rng.lognormal(0.0, config.refractory_spread, self.ref.size)
+            self.refractory = np.rint(config.refractory_ns * spread).astype(np.int64)
+        n_hot = round(config.hot_pixel_fraction * self.ref.size) if config.hot_pixel_hz > 0 else 0
+        self.hot = rng.choice(self.ref.size, n_hot, replace=False) if n_hot else np.empty(0, np.int64)
+        self.t0 = int(t0_ns)
+        self.drift_phase = float(rng.uniform(0.0, 2.0 * np.pi))
 
     def step(self, log_frame: np.ndarray, t_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Events in (t_prev, t_ns] as (x u16, y u16, t int64 ns, p int8 +/-1), time-sorted.
@@ -101,13 +127,17 @@ class EventSimulator:
         diff = cur - self.ref
         pos = diff > 0
         thr = np.where(pos, self.c_pos, self.c_neg)
+        if self.config.threshold_drift > 0:
+            phase = 2.0 * np.pi * (t_ns - self.t0) * 1e-9 / self.config.drift_period_s + self.drift_phase
+            thr = thr * (1.0 + self.config.threshold_drift * np.sin(phase))
         count = np.floor(np.abs(diff) / thr).astype(np.int64)
         pix = np.flatnonzero(count)
         events = self._crossings(pix, count[pix], pos[pix], thr[pix], cur, dt)
         noise = self._shot_noise(dt)
+        hot = self._hot_pixels(dt)
         self.prev = cur
         self.t_prev = t_ns
-        parts = [e for e in (events, noise) if e[2].size]
+        parts = [e for e in (events, noise, hot) if e[2].size]
         if not parts:
             return _EMPTY
         idx, t, p = (np.concatenate([e[k] for e in parts]) for k in range(3))
@@ -142,11 +172,10 @@ class EventSimulator:
     def _refractory(self, ev_pix: np.ndarray, t: np.ndarray, k: np.ndarray) -> np.ndarray:
         """Keep mask; processes the k-th crossing of all pixels together, so it is exact per pixel."""
         keep = np.zeros(t.size, bool)
-        refr = self.config.refractory_ns
         for rank in range(1, int(k.max()) + 1):
             sel = np.flatnonzero(k == rank)
             px = ev_pix[sel]
-            ok = t[sel] >= self.last_ns[px] + refr
+            ok = t[sel] >= self.last_ns[px] + self.refractory[px]
             keep[sel[ok]] = True
             self.last_ns[px[ok]] = t[sel[ok]]
         return keep
@@ -156,7 +185,18 @@ class EventSimulator:
         if rate <= 0:
             return _EMPTY[2], _EMPTY[2], _EMPTY[3]
         n = int(self.rng.poisson(rate * dt * 1e-9 * self.ref.size))
-        idx = self.rng.integers(0, self.ref.size, n)
+        return self._random_events(self.rng.integers(0, self.ref.size, n), dt)
+
+    def _hot_pixels(self, dt: int):
+        """Each hot pixel fires Poisson(hot_pixel_hz * dt) events of random polarity."""
+        if self.hot.size == 0:
+            return _EMPTY[2], _EMPTY[2], _EMPTY[3]
+        counts = self.rng.poisson(self.config.hot_pixel_hz * dt * 1e-9, self.hot.size)
+        return self._random_events(np.repeat(self.hot, counts), dt)
+
+    def _random_events(self, idx: np.ndarray, dt: int):
+        """Events at flat pixels ``idx`` with uniform times in (t_prev, t_prev + dt] and random polarity."""
+        n = idx.size
         res = self.config.resolution_ns
         t = self.t_prev + self.rng.integers(1, dt // res + 1, n) * res
         p = (self.rng.integers(0, 2, n) * 2 - 1).astype(np.int8)

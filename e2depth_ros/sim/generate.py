@@ -38,7 +38,9 @@ class SequenceSpec:
     """Everything that determines one sequence (with ``seed`` and ``index``, the output is fixed).
 
     ``focal_px`` None draws f ~ U(190, 230) px scaled to ``width`` / 346; ``contrast`` None
-    draws C+ ~ U(0.15, 0.45) and C- = C+ * U(0.8, 1.25) per sequence.
+    draws C+ ~ U(0.15, 0.45) and C- = C+ * U(0.8, 1.25) per sequence.  ``variety`` adds the
+    wider draws (heading wiggle up to 9 deg, camera pitch -4..4 deg, hot pixels, per-pixel
+    refractory spread, threshold drift); off, a sequence is drawn as before those existed.
     """
 
     index: int
@@ -60,6 +62,7 @@ class SequenceSpec:
     min_substeps: int = 20
     max_substeps: int = 60
     supersample: int = 1
+    variety: bool = False
 
     def __post_init__(self) -> None:
         if not self.seconds > 0:
@@ -167,6 +170,15 @@ def _draw_parameters(spec: SequenceSpec, rng: np.random.Generator, scene: Scene)
     else:
         c_pos = rng.uniform(0.15, 0.45)
         c_neg = c_pos * rng.uniform(0.8, 1.25)
+    defects = {}
+    if spec.variety and spec.noise:
+        defects = {
+            "hot_pixel_fraction": float(rng.uniform(0.0, 5e-4)),
+            "hot_pixel_hz": float(rng.uniform(5.0, 50.0)),
+            "refractory_spread": float(rng.uniform(0.0, 0.6)),
+            "threshold_drift": float(rng.uniform(0.0, 0.15)),
+            "drift_period_s": float(rng.uniform(2.0, 20.0)),
+        }
     events = EventModelConfig(
         c_pos=float(c_pos),
         c_neg=float(c_neg),
@@ -175,6 +187,7 @@ def _draw_parameters(spec: SequenceSpec, rng: np.random.Generator, scene: Scene)
         shot_noise_hz=scene.shot_noise_hz if spec.noise else 0.0,
         leak_hz=float(rng.uniform(0.0, 0.2)) if spec.noise else 0.0,
         log_eps=float(rng.uniform(0.005, 0.02)),
+        **defects,
     )
     return cam, events
 
@@ -192,7 +205,12 @@ def build_world(spec: SequenceSpec) -> tuple[Scene, Camera, Trajectory, EventMod
     length = spec.speed_range[1] * (spec.seconds + 1.0) + 40.0
     scene_cfg = spec.scene if spec.scene.length_m >= length else _with_length(spec.scene, length)
     scene = make_scene(scene_rng, scene_cfg)
-    traj = make_trajectory(traj_rng, spec.seconds, spec.speed_range, spec.stops, scene.road_half_width, spec.rotations)
+    turns = {}
+    if spec.variety:
+        turns = {"yaw_deg": float(traj_rng.uniform(2.0, 9.0)), "pitch_bias_deg": float(traj_rng.uniform(-4.0, 4.0))}
+    traj = make_trajectory(
+        traj_rng, spec.seconds, spec.speed_range, spec.stops, scene.road_half_width, spec.rotations, **turns
+    )
     cam, ev_cfg = _draw_parameters(spec, param_rng, scene)
     return scene, cam, traj, ev_cfg, event_rng
 
@@ -251,10 +269,12 @@ def simulate_sequence(
         "thresholds": {"c_pos": ev_cfg.c_pos, "c_neg": ev_cfg.c_neg, "sigma": ev_cfg.sigma},
         "refractory_ns": ev_cfg.refractory_ns,
         "lighting": scene.lighting,
+        "layout": scene.layout,
         "gain": scene.gain,
         "speed_range_mps": list(spec.speed_range),
         "mean_speed_mps": float(traj.arc_length(spec.seconds) / spec.seconds),
         "camera_height_m": scene.ground_y,
+        "camera_pitch_bias_deg": math.degrees(traj.pitch_bias),
         "num_events": len(events),
     }
     return SimulatedSequence(events, np.stack(depths), base_ns + stamps_us * 1000, meta)

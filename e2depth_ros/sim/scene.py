@@ -18,6 +18,7 @@ from e2depth_ros.errors import ConfigError
 from e2depth_ros.sim.textures import MATERIALS, TextureBank, make_texture_bank
 
 __all__ = [
+    "LAYOUTS",
     "LIGHTING",
     "Camera",
     "Scene",
@@ -34,6 +35,53 @@ LIGHTING: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {
     "dusk": ((0.15, 0.35), (0.05, 0.3)),
     "night": ((0.02, 0.08), (0.3, 1.5)),
 }
+
+#: street layout -> (road half width, sidewalk, building setback beyond the sidewalk (m) or None for no
+#: buildings near the road, parked-car density factor, parking rows beside the road, trees, pedestrians
+#: per 100 m, moving cars); drawn with probabilities ``LAYOUT_P``
+LAYOUTS: dict[str, dict] = {
+    "street": {
+        "road": (5.25, 7.0),
+        "sidewalk": (2.0, 4.0),
+        "setback": (0.0, 4.0),
+        "parked": 1.0,
+        "rows": 0,
+        "trees": (0.0, 6.0),
+        "people": (0.0, 8.0),
+        "moving": (1, 4),
+    },
+    "alley": {
+        "road": (3.0, 4.0),
+        "sidewalk": (0.5, 1.5),
+        "setback": (0.0, 1.0),
+        "parked": 0.5,
+        "rows": 0,
+        "trees": (0.0, 1.0),
+        "people": (2.0, 10.0),
+        "moving": (0, 0),
+    },
+    "avenue": {
+        "road": (8.0, 12.0),
+        "sidewalk": (3.0, 6.0),
+        "setback": (0.0, 8.0),
+        "parked": 1.0,
+        "rows": 0,
+        "trees": (4.0, 12.0),
+        "people": (0.0, 12.0),
+        "moving": (3, 7),
+    },
+    "open": {
+        "road": (5.25, 8.0),
+        "sidewalk": (1.0, 3.0),
+        "setback": None,
+        "parked": 0.5,
+        "rows": 4,
+        "trees": (0.0, 8.0),
+        "people": (0.0, 4.0),
+        "moving": (0, 4),
+    },
+}
+LAYOUT_P = {"street": 0.4, "alley": 0.15, "avenue": 0.2, "open": 0.25}
 
 
 @dataclass(frozen=True, slots=True)
@@ -77,12 +125,23 @@ class SceneConfig:
     parked_cars_per_100m: float = 6.0
     moving_cars: int = 3
     poles_per_100m: float = 5.0
+    trees: bool = True
+    people: bool = True
     texture_size: int = 512
     lighting: str = "random"
+    layout: str = "street"
+    camera_height_m: tuple[float, float] = (1.2, 1.8)
 
     def __post_init__(self) -> None:
         if self.lighting not in {"random", *LIGHTING}:
             msg = f"lighting must be random|{'|'.join(LIGHTING)}, got {self.lighting!r}"
+            raise ConfigError(msg)
+        if self.layout not in {"random", *LAYOUTS}:
+            msg = f"layout must be random|{'|'.join(LAYOUTS)}, got {self.layout!r}"
+            raise ConfigError(msg)
+        lo, hi = self.camera_height_m
+        if not 0.5 <= lo <= hi <= 4.0:
+            msg = f"camera height range must satisfy 0.5 <= min <= max <= 4 m, got {self.camera_height_m}"
             raise ConfigError(msg)
 
 
@@ -100,6 +159,7 @@ class Scene:
     box_gain: np.ndarray
     ground_y: float
     road_half_width: float
+    layout: str
     sun: np.ndarray
     ambient: float
     gain: float
@@ -114,14 +174,21 @@ class Scene:
         return self.box_min + off, self.box_max + off
 
 
-def _street_side(rng: np.random.Generator, side: int, x_front: float, length: float, ground_y: float) -> list[tuple]:
+def _street_side(
+    rng: np.random.Generator,
+    side: int,
+    x_front: float,
+    length: float,
+    ground_y: float,
+    setback_range: tuple[float, float] = (0.0, 4.0),
+) -> list[tuple]:
     """Buildings along one side: (min, max, material) with gaps backed by a second row."""
     out = []
     z = -30.0
     facades = [MATERIALS["facade_windows"], MATERIALS["facade_brick"], MATERIALS["facade_panels"]]
     while z < length + 80.0:
         width = rng.uniform(8.0, 35.0)
-        setback = rng.uniform(0.0, 4.0)
+        setback = rng.uniform(*setback_range)
         height = rng.uniform(6.0, 30.0)
         depth = rng.uniform(8.0, 20.0)
         near = x_front + setback
@@ -138,19 +205,77 @@ def _street_side(rng: np.random.Generator, side: int, x_front: float, length: fl
     return out
 
 
+def _trees(rng: np.random.Generator, side: int, x: float, length: float, g: float, per_100m: float) -> list[tuple]:
+    """Trees on one side: a trunk and 2-4 overlapping canopy boxes (irregular silhouettes), kept off the road."""
+    out = []
+    for z in np.sort(rng.uniform(-10.0, length + 60.0, rng.poisson(per_100m * length / 100.0))):
+        trunk_h = rng.uniform(2.2, 3.5)
+        r = rng.uniform(0.1, 0.25)
+        out.append(((x - r, g - trunk_h, z - r), (x + r, g, z + r), MATERIALS["pole"]))
+        for _ in range(int(rng.integers(2, 5))):
+            w, h, d = rng.uniform(1.0, 3.0, 3)
+            cx = x + side * rng.uniform(0.0, 1.0)  # canopies lean away from the road
+            cz = z + rng.uniform(-1.0, 1.0)
+            top = g - trunk_h - rng.uniform(-0.3, 2.5)
+            out.append(((cx - w / 2, top - h, cz - d / 2), (cx + w / 2, top, cz + d / 2), MATERIALS["foliage"]))
+    return out
+
+
+def _parking_rows(rng: np.random.Generator, side: int, x0: float, rows: int, length: float, g: float) -> list[tuple]:
+    """Rows of cars parked across the travel direction (parking lots beside an open road)."""
+    out = []
+    for k in range(rows):
+        x = side * (x0 + 2.0 + k * 6.0)
+        for z in np.arange(-10.0, length + 60.0, rng.uniform(2.4, 3.0)):
+            if rng.random() < rng.uniform(0.3, 0.9):
+                h, ln = rng.uniform(1.3, 1.9), rng.uniform(3.8, 5.0)
+                out.append(((x - ln / 2, g - h, z), (x + ln / 2, g, z + 1.8), MATERIALS["car"]))
+    return out
+
+
+def _people(
+    rng: np.random.Generator, side: int, x0: float, width: float, length: float, g: float, per_100m: float
+) -> tuple[list[tuple], list[tuple]]:
+    """Pedestrians (1-2 m/s) and some cyclists (4-7 m/s) moving along one sidewalk; (boxes, velocities)."""
+    boxes, vels = [], []
+    for z in rng.uniform(-10.0, length + 60.0, rng.poisson(per_100m * length / 100.0)):
+        x = side * (x0 + rng.uniform(0.3, max(0.31, width - 0.3)))
+        cyclist = rng.random() < 0.2
+        h = rng.uniform(1.5, 1.95)
+        ln = 1.7 if cyclist else rng.uniform(0.3, 0.45)
+        half = rng.uniform(0.2, 0.3)
+        speed = rng.uniform(4.0, 7.0) if cyclist else rng.uniform(0.8, 1.8)
+        boxes.append(((x - half, g - h, z), (x + half, g, z + ln), MATERIALS["person"]))
+        vels.append((0.0, 0.0, speed * (1 if rng.random() < 0.5 else -1)))
+    return boxes, vels
+
+
 def make_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
-    """Random street: road, sidewalks, buildings, parked/moving cars, poles, lighting."""
-    ground_y = rng.uniform(1.2, 1.8)
-    road = rng.uniform(5.25, 7.0)
-    sidewalk = rng.uniform(2.0, 4.0)
+    """Random street of one layout: road, sidewalks, buildings, parked/moving cars, poles, trees, people."""
+    layout = config.layout
+    if layout == "random":
+        layout = str(rng.choice(list(LAYOUT_P), p=list(LAYOUT_P.values())))
+    spec = LAYOUTS[layout]
+    ground_y = rng.uniform(*config.camera_height_m)
+    road = rng.uniform(*spec["road"])
+    sidewalk = rng.uniform(*spec["sidewalk"])
     boxes: list[tuple] = []
+    vels: list[tuple] = []
     g = ground_y
-    if config.buildings:
+    if config.buildings and spec["setback"] is not None:
         for side in (-1, 1):
-            boxes += _street_side(rng, side, road + sidewalk, config.length_m, ground_y)
+            boxes += _street_side(rng, side, road + sidewalk, config.length_m, ground_y, spec["setback"])
+    elif config.buildings:  # open layouts: a far skyline, or nothing
+        for side in (-1, 1):
+            if rng.random() < 0.6:
+                far = road + sidewalk + rng.uniform(25.0, 60.0)
+                boxes += _street_side(rng, side, far, config.length_m, ground_y, (0.0, 15.0))
     car = MATERIALS["car"]
     for side in (-1, 1):
-        n = rng.poisson(config.parked_cars_per_100m * config.length_m / 100.0)
+        parked = config.parked_cars_per_100m * spec["parked"]
+        if layout == "alley" and side > 0:
+            parked = 0.0  # the ego vehicle drives on the right half of a narrow alley
+        n = rng.poisson(parked * config.length_m / 100.0)
         for z in np.sort(rng.uniform(-10.0, config.length_m + 60.0, n)):
             cx = side * (road - 0.95)
             h = rng.uniform(1.3, 1.8)
@@ -161,9 +286,22 @@ def make_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
             cx = side * (road + 0.5)
             r = rng.uniform(0.08, 0.2)
             boxes.append(((cx - r, g - rng.uniform(3.0, 8.0), z - r), (cx + r, g, z + r), MATERIALS["pole"]))
+        if spec["rows"]:
+            boxes += _parking_rows(
+                rng, side, road + sidewalk, int(rng.integers(0, spec["rows"] + 1)), config.length_m, g
+            )
+        trees = rng.uniform(*spec["trees"]) if config.trees else 0.0
+        boxes += _trees(rng, side, side * (road + 0.6 * sidewalk + 0.4), config.length_m, g, trees)
     vels = [(0.0, 0.0, 0.0)] * len(boxes)
-    for _ in range(config.moving_cars):
-        lane_x = -0.45 * road
+    for side in (-1, 1):
+        density = rng.uniform(*spec["people"]) if config.people else 0.0
+        people, people_vel = _people(rng, side, road, sidewalk, config.length_m, g, density)
+        boxes += people
+        vels += people_vel
+    lo, hi = spec["moving"]
+    moving = config.moving_cars if layout == "street" else int(rng.integers(lo, hi + 1))
+    for _ in range(moving):
+        lane_x = -0.45 * road if layout != "avenue" else -rng.uniform(0.2, 0.8) * road
         z0 = rng.uniform(10.0, config.length_m + 60.0)
         speed = rng.uniform(3.0, 15.0) * (1 if rng.random() < 0.5 else -1)
         h = rng.uniform(1.3, 1.8)
@@ -183,6 +321,7 @@ def make_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
         box_gain=rng.uniform(0.5, 1.3, n),
         ground_y=float(ground_y),
         road_half_width=float(road),
+        layout=layout,
         sun=sun,
         ambient=float(rng.uniform(0.3, 0.6)),
         gain=float(rng.uniform(g_lo, g_hi)),
@@ -224,6 +363,7 @@ class Trajectory:
     pitch: tuple
     roll: tuple
     bounce: tuple
+    pitch_bias: float = 0.0
 
     def arc_length(self, t_s: float) -> float:
         return float(np.interp(t_s, self.t_grid, self.s_grid))
@@ -237,7 +377,7 @@ class Trajectory:
         s = self.arc_length(t_s)
         pos = np.array([self.lane_x + _eval(self.lateral, s), -_eval(self.bounce, s), s])
         yaw = math.atan(_eval(self.lateral, s, derivative=True)) + _eval(self.yaw, s)
-        pitch, roll = _eval(self.pitch, s), _eval(self.roll, s)
+        pitch, roll = _eval(self.pitch, s) + self.pitch_bias, _eval(self.roll, s)
         cy, sy = math.cos(yaw), math.sin(yaw)
         cp, sp = math.cos(pitch), math.sin(pitch)
         cr, sr = math.cos(roll), math.sin(roll)
@@ -254,8 +394,14 @@ def make_trajectory(
     stops: bool = True,
     road_half_width: float = 6.0,
     rotations: bool = True,
+    yaw_deg: float = 3.0,
+    pitch_bias_deg: float = 0.0,
 ) -> Trajectory:
-    """Cruise segments of random speed with smooth transitions and occasional stops."""
+    """Cruise segments of random speed with smooth transitions and occasional stops.
+
+    ``yaw_deg`` is the amplitude of the heading wiggle (larger values look like bends and
+    lane changes); ``pitch_bias_deg`` tilts the camera for the whole sequence (mounting pitch).
+    """
     lo, hi = speed_range
     if not 0.0 <= lo <= hi <= 40.0:
         msg = f"speed range must satisfy 0 <= min <= max <= 40 m/s, got {speed_range}"
@@ -280,8 +426,9 @@ def make_trajectory(
         s_grid=s,
         lane_x=0.4 * road_half_width,
         lateral=_wiggle(rng, 0.4 * rot, (40.0, 120.0)),
-        yaw=_wiggle(rng, math.radians(3.0) * rot, (15.0, 60.0)),
+        yaw=_wiggle(rng, math.radians(yaw_deg) * rot, (15.0 * yaw_deg / 3.0, 60.0 * yaw_deg / 3.0)),
         pitch=_wiggle(rng, math.radians(1.0) * rot, (5.0, 30.0)),
+        pitch_bias=math.radians(pitch_bias_deg),
         roll=_wiggle(rng, math.radians(1.0) * rot, (8.0, 40.0)),
         bounce=_wiggle(rng, 0.03 * rot, (3.0, 12.0)),
     )

@@ -24,6 +24,8 @@ MATERIALS: dict[str, int] = {
     "facade_panels": 4,
     "car": 5,
     "pole": 6,
+    "foliage": 7,
+    "person": 8,
 }
 
 
@@ -115,6 +117,20 @@ def _pole(rng: np.random.Generator, s: int) -> np.ndarray:
     return 0.55 + 0.1 * value_noise_fbm(rng, s, 16, 4)
 
 
+def _foliage(rng: np.random.Generator, s: int) -> np.ndarray:
+    """Leaves: dark, high-contrast clumps at several scales (irregular silhouettes inside a canopy box)."""
+    clumps = value_noise_fbm(rng, s, 16, 5, 0.7)
+    return np.where(clumps > 0.1, 0.08, rng.uniform(0.2, 0.35) * (1.0 + 0.4 * value_noise_fbm(rng, s, 64, 3)))
+
+
+def _person(rng: np.random.Generator, s: int, texels_per_m: float) -> np.ndarray:
+    """Rows are metres below the head: skin, shirt, trousers, shoes, in random tones."""
+    v = np.arange(s)[:, None] / texels_per_m
+    top, bottom = rng.uniform(0.1, 0.8, 2)
+    tex = np.where(v < 0.25, 0.55, np.where(v < 0.85, top, np.where(v < 1.6, bottom, 0.05)))
+    return tex * (1.0 + 0.1 * value_noise_fbm(rng, s, 8, 3))
+
+
 @dataclass(frozen=True, slots=True)
 class TextureBank:
     """All materials and mip levels in one flat buffer.
@@ -190,6 +206,8 @@ def make_texture_bank(rng: np.random.Generator, size: int = 512, tile_m: float =
         "facade_panels": lambda: _facade_panels(rng, size),
         "car": lambda: _car(rng, size, tpm),
         "pole": lambda: _pole(rng, size),
+        "foliage": lambda: _foliage(rng, size),
+        "person": lambda: _person(rng, size, tpm),
     }
     pyramids = [_pyramid(np.clip(makers[name](), 0.02, 1.0)) for name in MATERIALS]
     levels = len(pyramids[0])

@@ -13,16 +13,26 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import json
 import logging
 import sys
 from pathlib import Path
 
+import numpy as np
 import torch
 
+from e2depth_ros.camera import CameraSetup, ModelCamera
+from e2depth_ros.camera.cli import add_camera_arguments
 from e2depth_ros.errors import ConfigError, E2DepthError
-from e2depth_ros.evaluation.bag import DEFAULT_DEPTH_TOPIC, DEFAULT_EVENTS_TOPIC
+from e2depth_ros.evaluation.bag import DEFAULT_DEPTH_TOPIC, DEFAULT_EVENTS_TOPIC, GroundTruthBag
 from e2depth_ros.evaluation.runtime import torch_threads
-from e2depth_ros.train.data import ClipDataset, FrameSequence, load_bag_sequence, load_shard_sequences
+from e2depth_ros.train.data import (
+    ClipDataset,
+    FrameSequence,
+    load_bag_sequence,
+    load_shard_sequences,
+    shard_focal_px,
+)
 from e2depth_ros.train.trainer import TrainConfig, Trainer
 
 __all__ = ["build_parser", "is_bag", "load_sources", "main"]
@@ -58,6 +68,10 @@ def build_parser() -> argparse.ArgumentParser:
     data.add_argument("--crop", type=int, default=112, help="random square crop in px (official 112; 0 = none)")
     data.add_argument("--scale", type=float, default=0.5, help="rescale after the crop (official 0.5 -> 56 px)")
     data.add_argument("--hflip", type=float, default=0.5, help="probability of a horizontal flip of a clip")
+    data.add_argument(
+        "--focal-jitter", type=float, default=0.0, help="zoom clips by U(1-j, 1+j): focal-length augmentation"
+    )
+    add_camera_arguments(p)
     model = p.add_argument_group("model")
     model.add_argument("--base-channels", type=int, default=32, help="base_num_channels (official 32)")
     model.add_argument("--num-bins", type=int, default=5, help="voxel-grid bins")
@@ -96,19 +110,66 @@ def is_bag(path: Path) -> bool:
 
 
 def load_sources(
-    paths: list[Path], split: str, *, num_bins: int, events_topic: str, depth_topic: str
+    paths: list[Path],
+    split: str,
+    *,
+    num_bins: int,
+    events_topic: str,
+    depth_topic: str,
+    camera: CameraSetup | None = None,
+    camera_info_topic: str = "/davis/left/camera_info",
 ) -> list[FrameSequence]:
-    """Sequences of every path: the ``split`` of simulator roots, whole bags."""
+    """Sequences of every path: the ``split`` of simulator roots, whole bags (through ``camera``)."""
     out: list[FrameSequence] = []
     for path in paths:
         if not path.exists():
             msg = f"training data {str(path)!r} does not exist"
             raise ConfigError(msg)
         if is_bag(path):
-            out.append(load_bag_sequence(path, events_topic=events_topic, depth_topic=depth_topic, num_bins=num_bins))
+            out.append(
+                load_bag_sequence(
+                    path,
+                    events_topic=events_topic,
+                    depth_topic=depth_topic,
+                    num_bins=num_bins,
+                    camera=camera,
+                    camera_info_topic=camera_info_topic,
+                )
+            )
         else:
-            out.extend(load_shard_sequences(path, split, num_bins=num_bins))
+            out.extend(load_shard_sequences(path, split, num_bins=num_bins, camera=camera))
     return out
+
+
+def source_focals(paths: list[Path], split: str, *, camera_info_topic: str) -> list[float | None]:
+    """Input focal length of every recording (shard meta.json, bag camera_info), without loading events."""
+    out: list[float | None] = []
+    for path in paths:
+        if is_bag(path):
+            with GroundTruthBag(path, depth_topic=None) as bag:
+                out.append(bag.camera_focal_px(camera_info_topic))
+        elif (path / split).is_dir():
+            for meta in sorted((path / split).glob("seq_*/meta.json")):
+                out.append(shard_focal_px(json.loads(meta.read_text())))
+    return out
+
+
+def training_camera(args: argparse.Namespace, checkpoint_camera: ModelCamera | None) -> ModelCamera | None:
+    """The camera the model is trained in: --canonical-focal-px, else the initial checkpoint's, else the
+    median focal length of the training data (None when that is unknown or the transform is off)."""
+    if args.canonical_camera == "off":
+        return checkpoint_camera
+    if args.canonical_focal_px:
+        return ModelCamera(args.canonical_focal_px, None, "e2depth train --canonical-focal-px")
+    if checkpoint_camera is not None:
+        return checkpoint_camera
+    if args.focal_px:
+        return ModelCamera(args.focal_px, None, "e2depth train --focal-px")
+    focals = source_focals(args.data, "train", camera_info_topic=args.camera_info_topic)
+    if not focals or any(f is None for f in focals):
+        log.warning("the focal length of some training data is unknown: the model records no training camera")
+        return None
+    return ModelCamera(float(np.median(focals)), None, "median focal length of the training data")
 
 
 def _file_sha(path: Path) -> str:
@@ -128,17 +189,29 @@ def _build_model(args: argparse.Namespace):
         if loaded.config.num_bins != args.num_bins:
             msg = f"{source} has {loaded.config.num_bins} input bins, --num-bins is {args.num_bins}"
             raise ConfigError(msg)
-        return loaded.model, loaded.encoding, {"path": str(source), "layout": loaded.layout, "sha256": loaded.sha256}
+        origin = {"path": str(source), "layout": loaded.layout, "sha256": loaded.sha256}
+        return loaded.model, loaded.encoding, origin, loaded.camera
     from e2depth_ros.depth_encoding import DepthEncoding
 
     model = E2DepthNet(ModelConfig(num_bins=args.num_bins, base_num_channels=args.base_channels))
-    return model, DepthEncoding(), None
+    return model, DepthEncoding(), None, None
 
 
 def run(args: argparse.Namespace, argv: list[str]) -> dict:
     """Build everything from parsed arguments and train; returns the trainer's summary."""
     torch.manual_seed(args.seed)
+    model, encoding, origin, checkpoint_camera = _build_model(args)
+    model_camera = training_camera(args, checkpoint_camera)
+    setup = CameraSetup.resolve(
+        mode=args.canonical_camera,
+        model=model_camera,
+        focal_px=args.focal_px,
+        focal_source="--focal-px",
+        splat=args.splat,
+    )
+    log.info("training camera: %s", model_camera)
     topics = {"events_topic": args.events_topic, "depth_topic": args.depth_topic}
+    topics.update(camera=setup, camera_info_topic=args.camera_info_topic)
     train_seqs = load_sources(args.data, "train", num_bins=args.num_bins, **topics)
     if args.val_data is None:
         roots = [p for p in args.data if not is_bag(p) and (p / "val").is_dir()]
@@ -148,7 +221,9 @@ def run(args: argparse.Namespace, argv: list[str]) -> dict:
     if not train_seqs:
         msg = f"no training sequences found in {[str(p) for p in args.data]}"
         raise ConfigError(msg)
-    model, encoding, origin = _build_model(args)
+    if model_camera is not None:
+        h, w = train_seqs[0].depth_m.shape[1:]
+        model_camera = ModelCamera(model_camera.canonical_focal_px, (w, h), model_camera.source)
     dataset = ClipDataset(
         train_seqs,
         seq_len=args.seq_len,
@@ -159,6 +234,7 @@ def run(args: argparse.Namespace, argv: list[str]) -> dict:
         encoding=encoding,
         seed=args.seed,
         multiple=model.config.pad_multiple,
+        focal_jitter=args.focal_jitter,
     )
     config = TrainConfig(
         steps=args.steps,
@@ -190,11 +266,15 @@ def run(args: argparse.Namespace, argv: list[str]) -> dict:
             "seq_len": args.seq_len,
             "crop": args.crop,
             "scale": args.scale,
+            "focal_jitter": args.focal_jitter,
+            "camera": [s.meta.get("camera") for s in train_seqs],
         },
         "init": origin,
         "command": ["e2depth", "train", *argv],
     }
-    trainer = Trainer(model, config, encoding=encoding, out_dir=args.out, provenance=provenance)
+    trainer = Trainer(
+        model, config, encoding=encoding, out_dir=args.out, provenance=provenance, camera=model_camera
+    )
     if args.resume is not None and trainer.load_optimizer(args.resume):
         log.info("resumed optimiser state at step %d from %s", trainer.step, args.resume)
     log.info(

@@ -8,6 +8,11 @@ windows ``(previous stamp, this stamp]``), from simulator shards or from a bag.
 and applies one random crop + horizontal flip to the whole clip, then an optional
 bilinear rescale (``align_corners=True``, official ``scale_factor``; it smears NaN in the
 target exactly like the official code, and smeared pixels are masked by the loss).
+
+Recordings of any sensor go through the pipeline's canonical-camera stage when a
+:class:`~e2depth_ros.camera.CameraSetup` is given: the voxel grids are built in the
+canonical camera's grid and the depth targets resampled to it (NaN-aware, in log
+depth), so simulator data and bags of different focal lengths train one model.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F  # noqa: N812 - the usual torch alias
 
+from e2depth_ros.camera import CameraSetup, CanonicalCamera
 from e2depth_ros.depth_encoding import DepthEncoding
 from e2depth_ros.errors import BagError, ConfigError
 from e2depth_ros.evaluation.frame_windows import FrameWindows
@@ -32,6 +38,7 @@ __all__ = [
     "load_bag_sequence",
     "load_shard_sequences",
     "sequence_from_events",
+    "shard_focal_px",
     "voxelize_frames",
 ]
 
@@ -60,8 +67,12 @@ class FrameSequence:
         return int(self.stamps_ns.shape[0])
 
 
-def voxelize_frames(events: EventBatch, stamps_ns: np.ndarray, *, num_bins: int = 5) -> np.ndarray:
+def voxelize_frames(
+    events: EventBatch, stamps_ns: np.ndarray, *, num_bins: int = 5, camera: CanonicalCamera | None = None
+) -> np.ndarray:
     """(F, B, H, W) grids of the windows ``(stamps[i-1], stamps[i]]`` (the first one: one frame period).
+
+    With ``camera`` the grids are the canonical camera's (network size), as in the pipeline.
 
     Uses the pipeline's own windowing (:class:`~e2depth_ros.evaluation.frame_windows.FrameWindows`,
     shared with ``replay --sync frames``) and ``VoxelGridBuilder`` so that training sees
@@ -70,8 +81,13 @@ def voxelize_frames(events: EventBatch, stamps_ns: np.ndarray, *, num_bins: int 
     from e2depth_ros.events.voxel_grid import VoxelGridBuilder
 
     clock = FrameWindows(stamps_ns)
-    builder = VoxelGridBuilder(num_bins, events.width, events.height, normalize=True)
-    grids = np.zeros((clock.stamps.size, num_bins, events.height, events.width), np.float32)
+    if camera is None:
+        builder = VoxelGridBuilder(num_bins, events.width, events.height, normalize=True)
+    else:
+        builder = VoxelGridBuilder(
+            num_bins, camera.network_width, camera.network_height, normalize=True, pixel_map=camera
+        )
+    grids = np.zeros((clock.stamps.size, num_bins, builder.height, builder.width), np.float32)
     index = {int(s): i for i, s in enumerate(clock.stamps)}
     for window in clock.push(events) + clock.flush():
         i = index.get(clock.frame_stamp(window))
@@ -88,8 +104,13 @@ def sequence_from_events(
     *,
     num_bins: int = 5,
     meta: dict | None = None,
+    camera: CameraSetup | None = None,
 ) -> FrameSequence:
-    """Voxelise one recording and check that depth frames and events agree on geometry."""
+    """Voxelise one recording and check that depth frames and events agree on geometry.
+
+    ``camera`` (with the recording's input focal length set) maps it into the canonical
+    camera; ``meta["camera"]`` then records the transform.
+    """
     depth = np.asarray(depth_m, dtype=np.float32)
     stamps = np.asarray(stamps_ns, dtype=np.int64)
     if depth.ndim != 3 or depth.shape[0] != stamps.shape[0]:
@@ -101,29 +122,73 @@ def sequence_from_events(
     if stamps.size and np.any(np.diff(stamps) <= 0):
         msg = f"{name}: depth stamps are not strictly increasing"
         raise ConfigError(msg)
-    return FrameSequence(name, voxelize_frames(events, stamps, num_bins=num_bins), depth, stamps, dict(meta or {}))
+    meta = dict(meta or {})
+    canonical = camera.for_sensor(events.width, events.height) if camera is not None else None
+    if camera is not None:
+        meta["camera"] = camera.describe(events.width, events.height)
+    if canonical is not None:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            depth = np.exp(canonical.to_network(np.log(depth))).astype(np.float32)
+    voxels = voxelize_frames(events, stamps, num_bins=num_bins, camera=canonical)
+    return FrameSequence(name, voxels, depth, stamps, meta)
 
 
-def load_shard_sequences(root: str | Path, split: str, *, num_bins: int = 5) -> list[FrameSequence]:
-    """All simulator shards of ``root/<split>/`` (``e2depth simulate --format shards``)."""
+def _with_focal(camera: CameraSetup | None, focal_px: float | None, source: str) -> CameraSetup | None:
+    """The setup for one recording: a focal length set on the setup (an override) wins."""
+    if camera is None or camera.input_focal_px is not None:
+        return camera
+    return camera.with_input(focal_px, source)
+
+
+def load_shard_sequences(
+    root: str | Path, split: str, *, num_bins: int = 5, camera: CameraSetup | None = None
+) -> list[FrameSequence]:
+    """All simulator shards of ``root/<split>/`` (``e2depth simulate --format shards``).
+
+    The input focal length of each shard is its ``meta.json`` ``fx``/``fy``.
+    """
     from e2depth_ros.sim.shards import iter_sequences
 
     out = []
     for seq in iter_sequences(Path(root), split):
         name = str(seq.path)
-        out.append(sequence_from_events(name, seq.events, seq.depth_m, seq.stamps_ns, num_bins=num_bins, meta=seq.meta))
+        setup = _with_focal(camera, shard_focal_px(seq.meta), "simulator meta.json")
+        out.append(
+            sequence_from_events(
+                name, seq.events, seq.depth_m, seq.stamps_ns, num_bins=num_bins, meta=seq.meta, camera=setup
+            )
+        )
     log.info("loaded %d %s sequences from %s (%d frames)", len(out), split, root, sum(len(s) for s in out))
     return out
 
 
-def load_bag_sequence(path: str | Path, *, events_topic: str, depth_topic: str, num_bins: int = 5) -> FrameSequence:
-    """One bag (MVSEC layout) decoded with our decoders, voxelised at the depth stamps."""
+def shard_focal_px(meta: dict) -> float | None:
+    """Focal length (px) recorded in a simulator shard's metadata, if any."""
+    fx, fy = meta.get("fx"), meta.get("fy", meta.get("fx"))
+    return 0.5 * (float(fx) + float(fy)) if fx else None
+
+
+def load_bag_sequence(
+    path: str | Path,
+    *,
+    events_topic: str,
+    depth_topic: str,
+    num_bins: int = 5,
+    camera: CameraSetup | None = None,
+    camera_info_topic: str = "/davis/left/camera_info",
+) -> FrameSequence:
+    """One bag (MVSEC layout) decoded with our decoders, voxelised at the depth stamps.
+
+    The input focal length comes from ``camera_info_topic`` unless ``camera`` sets one.
+    """
     import msg_adapters
     from e2depth_ros.evaluation.bag import DepthImage, GroundTruthBag
 
     batches: list[EventBatch] = []
     frames: list[DepthImage] = []
     with GroundTruthBag(path, events_topic=events_topic, depth_topic=depth_topic) as bag:
+        if camera is not None and camera.input_focal_px is None:
+            camera = camera.with_input(bag.camera_focal_px(camera_info_topic), f"bag {camera_info_topic}")
         decoder = msg_adapters.StreamDecoder(bag.events_type)
         for item in bag.stream():
             if isinstance(item, DepthImage):
@@ -139,7 +204,7 @@ def load_bag_sequence(path: str | Path, *, events_topic: str, depth_topic: str, 
     depth = np.stack([f.depth_m for f in frames])
     stamps = np.asarray([f.stamp_ns for f in frames], np.int64)
     meta = {"bag": str(path), "events_topic": events_topic, "depth_topic": depth_topic}
-    return sequence_from_events(str(path), events, depth, stamps, num_bins=num_bins, meta=meta)
+    return sequence_from_events(str(path), events, depth, stamps, num_bins=num_bins, meta=meta, camera=camera)
 
 
 class ClipDataset(torch.utils.data.Dataset):
@@ -147,7 +212,9 @@ class ClipDataset(torch.utils.data.Dataset):
 
     Items are ``{"voxels": (L, B, h, w), "target": (L, 1, h, w) log depth with NaN}``
     float32 tensors, ``h = w = round(crop * scale)``.  ``train=False`` gives the
-    official validation transform (centre crop, no flip).
+    official validation transform (centre crop, no flip).  ``focal_jitter`` j > 0 zooms
+    each training clip by a factor in ``[1 - j, 1 + j]`` (a crop of ``crop / zoom`` px
+    resized to ``crop``), as if the focal length were off by that much.
     """
 
     def __init__(
@@ -163,8 +230,13 @@ class ClipDataset(torch.utils.data.Dataset):
         encoding: DepthEncoding | None = None,
         seed: int = 0,
         multiple: int = 8,
+        focal_jitter: float = 0.0,
     ) -> None:
         self.sequences = list(sequences)
+        if not 0.0 <= focal_jitter < 0.5:
+            msg = f"focal_jitter must be in [0, 0.5), got {focal_jitter}"
+            raise ConfigError(msg)
+        self.focal_jitter = focal_jitter
         if seq_len < 1 or step < 1:
             msg = f"seq_len and step must be >= 1, got {seq_len} and {step}"
             raise ConfigError(msg)
@@ -208,6 +280,11 @@ class ClipDataset(torch.utils.data.Dataset):
         rng = np.random.default_rng((self.seed, self.epoch, item))
         h, w = seq.depth_m.shape[1:]
         ch, cw = (self.crop, self.crop) if self.crop is not None else (h, w)
+        zoomed = False
+        if self.train and self.focal_jitter > 0:
+            zoom = 1.0 + float(rng.uniform(-self.focal_jitter, self.focal_jitter))
+            ch, cw = min(h, max(8, round(ch / zoom))), min(w, max(8, round(cw / zoom)))
+            zoomed = True
         if self.train:
             top, left = int(rng.integers(0, h - ch + 1)), int(rng.integers(0, w - cw + 1))
             flip = bool(rng.random() < self.hflip_p)
@@ -219,7 +296,7 @@ class ClipDataset(torch.utils.data.Dataset):
         target = torch.from_numpy(self.encoding.to_log(seq.depth_m[frames, rows, cols]).astype(np.float32))[:, None]
         if flip:
             voxels, target = voxels.flip(-1), target.flip(-1)
-        if self.scale != 1:
+        if self.scale != 1 or zoomed:
             size = self.output_size()
             voxels = F.interpolate(voxels, size=size, mode="bilinear", align_corners=True)
             target = F.interpolate(target, size=size, mode="bilinear", align_corners=True)

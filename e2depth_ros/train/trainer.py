@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from e2depth_ros.camera import ModelCamera
 from e2depth_ros.depth_encoding import DepthEncoding
 from e2depth_ros.errors import ConfigError
 from e2depth_ros.evaluation.metrics import MetricAccumulator
@@ -84,8 +85,11 @@ class Trainer:
         encoding: DepthEncoding | None = None,
         out_dir: str | Path | None = None,
         provenance: dict | None = None,
+        camera: ModelCamera | None = None,
     ) -> None:
         self.config = config
+        #: the training camera written into every checkpoint (canonical focal length)
+        self.camera = camera
         self.device = torch.device(config.device)
         if self.device.type == "cuda":
             torch.backends.cudnn.allow_tf32 = False
@@ -159,7 +163,9 @@ class Trainer:
         same padding and depth conversion as the node and replay.  Returns
         ``{"official": {group: {metric: value}}, "metric": {...}, "frames": n, "step": s}``.
         """
-        estimator = DepthEstimator(self.model, device=self.device, precision="fp32", encoding=self.encoding)
+        estimator = DepthEstimator(
+            self.model, device=self.device, precision="fp32", encoding=self.encoding, camera=self.camera
+        )
         accs = {f: MetricAccumulator(f, max_depth=self.encoding.max_depth) for f in ("official", "metric")}
         frames = 0
         for seq in sequences:
@@ -263,7 +269,7 @@ class Trainer:
             "metrics": _jsonable(metrics) if metrics is not None else None,
             "last_loss": self.history[-1] if self.history else None,
         }
-        sha = save_checkpoint(path, self.model, encoding=self.encoding, meta=_jsonable(meta))
+        sha = save_checkpoint(path, self.model, encoding=self.encoding, meta=_jsonable(meta), camera=self.camera)
         torch.save({"optimizer": self.optimizer.state_dict(), "step": self.step}, path.with_name(path.name + ".optim"))
         return sha
 

@@ -169,12 +169,13 @@ def main(argv: list[str]) -> int:
             return 1
         time.sleep(0.3)  # let the remaining endpoints (stats, camera_info) match as well
         sent = 0
+        k_matrix = [float(v) for v in plan.get("camera_k", [7.0] * 9)]
         for index, phase in enumerate(plan["phases"]):
             with h.lock:
                 h.phase = index
             if h.info_pub is not None:  # a camera driver's CameraInfo, for the node's camera_info_topic
                 for _ in range(3):
-                    h.info_pub.publish(CameraInfo(width=plan["width"], height=plan["height"], k=[7.0] * 9))
+                    h.info_pub.publish(CameraInfo(width=plan["width"], height=plan["height"], k=k_matrix))
                     time.sleep(0.02)
             if phase.get("reset_before"):
                 if not h.reset_client.wait_for_service(timeout_sec=10.0):

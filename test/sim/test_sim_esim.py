@@ -81,3 +81,34 @@ def test_threshold_mismatch_and_bad_parameters() -> None:
         EventModelConfig(leak_hz=-1.0)
     with pytest.raises(ValueError, match="multiples of 1000 ns"):
         sim.step(np.zeros((100, 100)), 1500)
+
+
+def test_hot_pixels_fire_at_their_rate_on_a_static_scene_and_nowhere_else() -> None:
+    frame = np.zeros((20, 50))
+    sim = _sim(frame, hot_pixel_fraction=0.004, hot_pixel_hz=100.0)
+    steps = [sim.step(frame, (k + 1) * 10_000 * US) for k in range(100)]
+    x, y, t, p = (np.concatenate(a) for a in zip(*steps, strict=True))
+    pixels = set(zip(x.tolist(), y.tolist(), strict=True))
+    assert len(pixels) == 4  # 0.4 % of 1000 pixels
+    assert 300 < t.size < 500  # 4 pixels x 100 Hz x 1 s
+    assert set(np.unique(p).tolist()) == {-1, 1}
+
+
+def test_threshold_drift_modulates_the_event_rate_over_its_period() -> None:
+    ramp = np.linspace(0.0, 4.0, 401)  # log intensity rises 1 per second for one 4 s drift period
+    rates = {}
+    for name, drift in (("still", 0.0), ("drift", 0.3)):
+        sim = _sim(np.zeros((1, 1)), c_pos=0.02, threshold_drift=drift, drift_period_s=4.0)
+        t = np.concatenate([sim.step(np.full((1, 1), v), k * 10_000 * US)[2] for k, v in enumerate(ramp[1:], 1)])
+        rates[name] = np.bincount(t // (1000 * 1000 * US), minlength=4)[:4]  # events per second
+    assert rates["still"].max() - rates["still"].min() <= 1 and rates["still"].sum() in (199, 200)
+    assert rates["drift"].max() / rates["drift"].min() > 1.3  # 1/(1 + 0.3 sin): up to 1.86 between quarters
+
+
+def test_refractory_spread_gives_pixels_different_refractory_periods() -> None:
+    sim = _sim(np.zeros((10, 10)), refractory_ns=400 * US, refractory_spread=0.5)
+    assert sim.refractory.std() > 50 * US and abs(np.median(sim.refractory) - 400 * US) < 100 * US
+    with pytest.raises(ConfigError, match="hot_pixel_fraction"):
+        EventModelConfig(hot_pixel_fraction=0.5)
+    with pytest.raises(ConfigError, match="threshold_drift"):
+        EventModelConfig(threshold_drift=0.7)

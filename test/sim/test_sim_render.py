@@ -12,7 +12,9 @@ from e2depth_ros.sim.render import GROUND, MAX_DEPTH_M, SKY, Renderer
 from e2depth_ros.sim.scene import Camera, SceneConfig, camera_from_hfov, make_scene
 from e2depth_ros.sim.textures import make_texture_bank
 
-EMPTY = SceneConfig(buildings=False, parked_cars_per_100m=0, moving_cars=0, poles_per_100m=0, texture_size=64)
+EMPTY = SceneConfig(
+    buildings=False, parked_cars_per_100m=0, moving_cars=0, poles_per_100m=0, trees=False, people=False, texture_size=64
+)
 CAM = Camera(64, 48, 50.0, 50.0, 31.5, 23.5)
 
 

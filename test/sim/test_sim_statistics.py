@@ -10,7 +10,7 @@ from e2depth_ros.sim.generate import SequenceSpec, build_world, image_motion, si
 from e2depth_ros.sim.render import Renderer
 from e2depth_ros.sim.scene import SceneConfig
 
-STILL_WORLD = SceneConfig(moving_cars=0, texture_size=128)
+STILL_WORLD = SceneConfig(moving_cars=0, people=False, texture_size=128)
 
 
 def _spec(speed: float, **kw) -> SequenceSpec:

@@ -1,0 +1,63 @@
+# Training set of the shipped model: `e2depth simulate --config params/sim_dataset.yaml --out data/sim_v2`
+# One entry per dataset, written to OUT/<name>/ with its own train/val/test split (10 % / 10 % of
+# the sequences). Keys are `e2depth simulate` options (`_` for `-`); `true` is a flag.
+# Every dataset has its own seed: sequence i of a dataset is SeedSequence([seed, i]), so two
+# datasets with one seed would share scenes.
+datasets:
+  # full DAVIS346 geometry, f ~ U(190, 230) px: what the node sees, mapped into the canonical camera
+  davis346:
+    seed: 2027
+    sequences: 8
+    seconds: 8
+    width: 346
+    height: 260
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: true
+  # half resolution, f ~ U(95, 115) px: scenes at about the canonical camera itself (cheap to render)
+  half:
+    seed: 2028
+    sequences: 12
+    seconds: 8
+    width: 173
+    height: 130
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: true
+  # held-out test sequences at the DAVIS346 geometry, one per lighting condition, as mcap bags for
+  # `e2depth replay` (each is a one-sequence dataset: its single sequence sits in train/)
+  test346_day:
+    seed: 3001
+    sequences: 1
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: day
+    camera_height: [1.0, 2.4]
+    variety: true
+    format: both
+  test346_dusk:
+    seed: 3002
+    sequences: 1
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: dusk
+    camera_height: [1.0, 2.4]
+    variety: true
+    format: both
+  test346_night:
+    seed: 3003
+    sequences: 1
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: night
+    camera_height: [1.0, 2.4]
+    variety: true
+    format: both
