@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from e2depth_ros.errors import E2DepthError
+from e2depth_ros.model.shipped import shipped_checkpoint
 
 __all__ = ["SHIPPED_MODEL_NAME", "find_shipped_model", "main"]
 
@@ -37,15 +38,8 @@ _BANNER = """
 
 
 def find_shipped_model() -> Path | None:
-    """``models/e2depth_sim_small.pt`` of the source tree or of the installed share directory."""
-    candidates = [Path(__file__).resolve().parent.parent / "models" / SHIPPED_MODEL_NAME]
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        candidates.append(Path(get_package_share_directory("e2depth_ros")) / "models" / SHIPPED_MODEL_NAME)
-    except Exception:
-        log.debug("e2depth_ros share directory not found")
-    return next((c for c in candidates if c.is_file()), None)
+    """The shipped model (installed share directory, then the source tree)."""
+    return shipped_checkpoint()
 
 
 def _parser() -> argparse.ArgumentParser:

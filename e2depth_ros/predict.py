@@ -84,7 +84,9 @@ def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="e2depth predict", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--checkpoint", required=True, help="official .pth.tar (either layout) or our checkpoint")
+    parser.add_argument(
+        "--checkpoint", type=Path, help="official .pth.tar (either layout) or our checkpoint (default: the shipped model)"
+    )
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--voxels", help="(T, B, H, W) float32 .npy of normalised voxel grids")
     source.add_argument("--events", nargs="+", help="one (N, 4) [t s, x, y, p] .npy per window, in time order")
@@ -92,7 +94,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--height", type=int, default=260, help="sensor height in px for --events (default 260)")
     parser.add_argument("--width", type=int, default=346, help="sensor width in px for --events (default 346)")
     add_camera_arguments(parser, camera_info=False)
-    parser.add_argument("--precision", default="fp32", help="fp32 (reference) or a fast path, see docs/model.md")
+    parser.add_argument(
+        "--precision", default="fp32", help="fp32 (reference), auto (by CPU features) or a fast path, docs/model.md"
+    )
     parser.add_argument("--device", default="cpu", help="cpu or cuda[:N]")
     return parser
 
@@ -106,7 +110,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         from e2depth_ros.camera import CameraSetup
 
-        estimator = DepthEstimator.from_checkpoint(args.checkpoint, device=args.device, precision=args.precision)
+        from e2depth_ros.model.shipped import require_checkpoint
+
+        estimator = DepthEstimator.from_checkpoint(
+            require_checkpoint(args.checkpoint), device=args.device, precision=args.precision
+        )
         setup = CameraSetup.resolve(
             mode=args.canonical_camera,
             model=estimator.camera,

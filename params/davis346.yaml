@@ -24,3 +24,11 @@ depth_node:
     reset_on_time_jump_s: 5.0
     publish_color: true
     stats_period_s: 5.0
+    # canonical camera (docs/camera.md): the network runs in the shipped model's training camera
+    # (f = 100 px: a 346 x 260 DAVIS at f = 223 px runs at 155 x 116, 4.5x fewer pixels) once the
+    # focal length is known: from the camera_info next to the events (MVSEC, libcaer_driver with a
+    # calibration), or set focal_px for a camera that publishes none
+    canonical_camera: auto
+    camera_info_topic: /davis/left/camera_info
+    focal_px: 0.0
+    splat: area

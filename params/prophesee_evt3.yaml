@@ -25,3 +25,9 @@ depth_node:
     reset_on_time_jump_s: 5.0
     publish_color: true
     stats_period_s: 5.0
+    # canonical camera (docs/camera.md): give the focal length in px of your lens (e.g. about 1000 px for
+    # an IMX636 with an 8 mm lens) or a camera_info source; without one, depth scale is not corrected
+    canonical_camera: auto
+    camera_info_topic: ""
+    focal_px: 0.0
+    splat: area

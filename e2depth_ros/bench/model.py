@@ -5,6 +5,14 @@ The reference is the plain fp32 eager path (the same arithmetic as the official
 run, interleaved round by round so that load from other processes hits every
 candidate alike.  Accuracy is the metric-depth difference to fp32 over a short
 stateful sequence, so drift of the recurrent state is included.
+
+Paths the CPU cannot run natively are skipped with a log line, not timed: bf16 and
+the compiled bf16/int8 paths are emulated without AVX512-BF16/AMX (8-9x slower than
+fp32 on an AVX2-only EPYC, which is no news and took the section past 25 minutes).
+
+The second part times the shipped model through the whole pipeline (voxelisation,
+network, resize back) at the DAVIS346 geometry (346x260, f = 223 px) with the
+canonical-camera transform off and on.
 """
 
 from __future__ import annotations
@@ -35,9 +43,75 @@ def _voxels(steps: int, height: int, width: int, seed: int = 0) -> np.ndarray:
     return grid
 
 
+#: paths that only run natively with bf16 hardware on a CPU (AVX512-BF16 / AMX)
+_NEEDS_NATIVE_BF16 = ("bf16", "bf16-compile", "int8-compile", "int8-all-compile")
+DAVIS346_FOCAL_PX = 223.0
+
+
 def _fast_paths(device: torch.device) -> list[str]:
+    from e2depth_ros.model.precision import cpu_has_native_bf16
+
     skip = {"fp32"} | ({"fp16"} if device.type != "cuda" else set())
+    if device.type == "cpu" and not cpu_has_native_bf16():
+        log.warning("bench model: no native bf16 on this CPU: skipping the emulated %s", ", ".join(_NEEDS_NATIVE_BF16))
+        skip |= set(_NEEDS_NATIVE_BF16)
     return [p for p in BACKENDS if p not in skip]
+
+
+def _windows(n: int, width: int, height: int, per_window: int = 60_000):
+    """``n`` 50 ms windows of random events (about 1.2 M ev/s) at ``width`` x ``height``."""
+    from e2depth_ros.types import EventBatch, Window
+
+    rng = np.random.default_rng(1)
+    out = []
+    for k in range(n):
+        t = np.sort(rng.integers(k * 50_000_000, (k + 1) * 50_000_000, per_window)).astype(np.int64)
+        x = rng.integers(0, width, per_window).astype(np.uint16)
+        y = rng.integers(0, height, per_window).astype(np.uint16)
+        p = np.where(rng.random(per_window) < 0.5, -1, 1).astype(np.int8)
+        batch = EventBatch(x, y, t, p, width, height)
+        out.append(Window(events=batch, t_start_ns=k * 50_000_000, t_end_ns=(k + 1) * 50_000_000, index=k))
+    return out
+
+
+def _camera_results(quick: bool) -> list[Result]:
+    """The shipped model through ``DepthPipeline.infer`` at 346x260, transform off vs on."""
+    from e2depth_ros.camera import CameraSetup
+    from e2depth_ros.model.shipped import shipped_checkpoint
+    from e2depth_ros.pipeline import DepthPipeline
+
+    path = shipped_checkpoint()
+    if path is None:
+        log.warning("bench model: no shipped model, skipping the canonical-camera comparison")
+        return []
+    est = DepthEstimator.from_checkpoint(path)
+    if est.camera is None:
+        log.warning("bench model: %s records no training camera, skipping the canonical-camera comparison", path.name)
+        return []
+    windows = _windows(3 if quick else 6, 346, 260)
+    best = {}
+    network = {}
+    for mode in ("off", "auto"):
+        setup = CameraSetup(mode, est.camera, DAVIS346_FOCAL_PX, "bench")
+        pipe = DepthPipeline(est, camera=setup)
+        est.reset()
+        pipe.infer(windows[0])
+        t = []
+        for w in windows[1:]:
+            start = time.perf_counter()
+            pipe.infer(w)
+            t.append(time.perf_counter() - start)
+        best[mode] = min(t) * 1e3
+        network[mode] = setup.describe(346, 260)["network_resolution"]
+    label = f"{path.stem} 346x260 f={DAVIS346_FOCAL_PX:g} px"
+    common = {"threads": torch.get_num_threads(), "canonical_focal_px": est.camera.canonical_focal_px}
+    return [
+        Result(SECTION, f"pipeline step, transform off {label}", best["off"], "ms",
+               extra={**common, "network_resolution": network["off"]}),
+        Result(SECTION, f"pipeline step, canonical camera {label}", best["auto"], "ms", baseline=best["off"],
+               baseline_name="transform off", ratio=best["off"] / best["auto"],
+               extra={**common, "network_resolution": network["auto"]}),
+    ]  # fmt: skip
 
 
 def run(quick: bool = False) -> list[Result]:
@@ -96,4 +170,4 @@ def run(quick: bool = False) -> list[Result]:
                 },
             )
         )
-    return results
+    return results + _camera_results(quick)

@@ -82,12 +82,12 @@ def official_precision(device: str) -> str:
     ``E2DEPTH_BENCH_PRECISION`` wins when set.  Otherwise, on a CPU, ``int8-compile``
     where oneDNN int8 exists (the fastest path of ``e2depth bench --only model``;
     its accuracy caveat concerns trained weights, and these are random), else the
-    node's ``auto`` rule (:func:`e2depth_ros.node.precision.resolve_precision`).
+    node's ``auto`` rule (:func:`e2depth_ros.model.precision.resolve_precision`).
     Paths with calibrated int8 scales are not candidates: the node does not calibrate.
     """
     from e2depth_ros.model.backends import BACKENDS
     from e2depth_ros.model.fast import int8_available
-    from e2depth_ros.node.precision import AUTO, resolve_precision
+    from e2depth_ros.model.precision import AUTO, resolve_precision
 
     chosen = os.environ.get("E2DEPTH_BENCH_PRECISION")
     if chosen:
@@ -296,7 +296,7 @@ def _measure(listener: _Listener, rate: float, t0_ns: int, duration_s: float, de
 
 def _run_setup(setup: NodeSetup, device: str, duration_s: float, workdir: Path) -> list[Result]:
     """Start one node, stream a warm-up then both rates into it, return the measured lines."""
-    from e2depth_ros.node.precision import resolve_precision
+    from e2depth_ros.model.precision import resolve_precision
 
     params = dict(setup.params)
     if setup.official_size:

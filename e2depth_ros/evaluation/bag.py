@@ -198,6 +198,8 @@ class GroundTruthBag:
         from e2depth_ros.errors import ConfigError
 
         conns = [c for c in self._reader.connections if c.topic == topic and c.msgtype in _CAMERA_INFO_TYPES]
+        if not conns:  # (an empty connection list would make the reader yield every message)
+            return None
         for conn, _, raw in self._messages(conns[:1]):
             try:
                 info = self._reader.deserialize(raw, conn.msgtype)

@@ -21,6 +21,7 @@ import json
 import logging
 import math
 import os
+import re
 import secrets
 import subprocess
 from dataclasses import dataclass, field
@@ -261,7 +262,18 @@ def _torch_load(path: Path, map_location: str | torch.device) -> Any:
         with torch.serialization.safe_globals(_SAFE_NUMPY_GLOBALS):
             return torch.load(path, map_location=map_location, weights_only=True)
     except Exception as err:  # torch raises many types for a bad file
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        text = str(err).strip()
+        if "Weights only load failed" in text:
+            # torch's text advises retrying with weights_only=False, i.e. running the file's code: never
+            found = re.search(r"Unsupported global: GLOBAL (\S+)", text)
+            if found:
+                msg = f"{path}: refusing to load a checkpoint that needs code to unpickle (it pickles {found.group(1)})"
+                raise CheckpointError(msg) from None
+            detail = re.search(r"WeightsUnpickler error: ([^\n]*)", text)
+            reason = detail.group(1).strip() if detail else "not a weights-only pickle"
+            msg = f"{path}: cannot read checkpoint (corrupted, truncated or unsafe pickle): {reason}"
+            raise CheckpointError(msg) from None
+        first = text.splitlines()[0] if text else type(err).__name__
         msg = f"{path}: cannot read checkpoint (corrupted, truncated or unsafe pickle): {first}"
         raise CheckpointError(msg) from err
 

@@ -43,7 +43,12 @@ class DepthEstimator:
         encoding: DepthEncoding | None = None,
         camera: ModelCamera | None = None,
     ) -> None:
+        from e2depth_ros.model.precision import AUTO, resolve_precision
+
         self.device = _resolve_device(device)
+        if precision == AUTO:  # by CPU features and device (docs of ``model.precision``)
+            precision = resolve_precision(precision, self.device.type)
+        #: the backend that runs
         self.precision = precision
         self.config = model.config
         self.encoding = encoding or DepthEncoding()

@@ -13,7 +13,6 @@ Exit codes: 0 on Ctrl-C / SIGTERM / shutdown, 2 on a bad parameter or checkpoint
 from __future__ import annotations
 
 import argparse
-import contextlib
 import importlib
 import logging
 import sys
@@ -35,11 +34,12 @@ from std_srvs.srv import Trigger
 
 from e2depth_ros.camera import CameraSetup, focal_from_camera_matrix
 from e2depth_ros.errors import CheckpointError, ConfigError, DecodeError, E2DepthError
+from e2depth_ros.model.shipped import shipped_checkpoint
 from e2depth_ros.node.camera_info import camera_info_for, load_camera_info
 from e2depth_ros.node.image_conversion import colorize_log_depth, depth_image, header, mask_invalid, rgb_image
 from e2depth_ros.node.inference_worker import InferenceWorker
 from e2depth_ros.node.parameters import DVS_EVENT_ARRAY, EVENT_PACKET, PARAMETERS, NodeConfig, read_config
-from e2depth_ros.node.precision import AUTO, resolve_precision
+from e2depth_ros.model.precision import AUTO, resolve_precision
 from e2depth_ros.node.qos import events_qos, output_qos
 from e2depth_ros.node.stats import Timings, diagnostic_status, log_line, stats_dict, stats_json
 from e2depth_ros.pipeline import DepthPipeline
@@ -59,7 +59,6 @@ _MESSAGE_CLASSES = {
     DVS_EVENT_ARRAY: ("dvs_msgs.msg", "EventArray"),
     EVENT_PACKET: ("event_camera_msgs.msg", "EventPacket"),
 }
-_CHECKPOINT_SUFFIXES = (".pth.tar", ".pth", ".pt")
 _AUTO_DETECT_PERIOD_S = 0.25
 
 
@@ -73,21 +72,6 @@ def _message_class(type_name: str) -> type:
         raise ConfigError(msg) from err
 
 
-def _shipped_checkpoint() -> Path | None:
-    """The model shipped in ``models/`` (installed share dir first, then the source tree)."""
-    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-
-    dirs = []
-    with contextlib.suppress(PackageNotFoundError):
-        dirs.append(Path(get_package_share_directory("e2depth_ros")) / "models")
-    dirs.append(Path(__file__).resolve().parents[2] / "models")
-    for d in dirs:
-        found = sorted(p for p in d.glob("*") if p.is_file() and p.name.endswith(_CHECKPOINT_SUFFIXES))
-        if found:
-            return found[0]
-    return None
-
-
 def load_estimator(cfg: NodeConfig, logger: RcutilsLogger) -> DepthEstimator:
     """Build the estimator from ``checkpoint`` (or the shipped model, or random weights if allowed)."""
     import torch
@@ -98,7 +82,7 @@ def load_estimator(cfg: NodeConfig, logger: RcutilsLogger) -> DepthEstimator:
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
     encoding = DepthEncoding(cfg.max_depth, cfg.alpha)
-    path = Path(cfg.checkpoint).expanduser() if cfg.checkpoint else _shipped_checkpoint()
+    path = Path(cfg.checkpoint).expanduser() if cfg.checkpoint else shipped_checkpoint()
     if path is None:
         if not cfg.allow_random_weights:
             msg = (

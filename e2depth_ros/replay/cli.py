@@ -29,7 +29,7 @@ log = logging.getLogger("e2depth.replay")
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="e2depth replay", description=__doc__)
     p.add_argument("bag", type=Path, help="rosbag2 directory, .mcap/.db3 file, or ROS 1 .bag")
-    p.add_argument("--checkpoint", type=Path, required=True, help="our or an official checkpoint")
+    p.add_argument("--checkpoint", type=Path, help="our or an official checkpoint (default: the shipped model)")
     p.add_argument("--events-topic", default=DEFAULT_EVENTS_TOPIC)
     p.add_argument("--depth-topic", default=DEFAULT_DEPTH_TOPIC)
     p.add_argument(
@@ -48,7 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--crop-ymax", type=int, default=0, help="score only the top N rows (official --crop_ymax)")
     p.add_argument("--max-frames", type=int, default=0, help="stop after N scored frames (0 = whole bag)")
     add_camera_arguments(p)
-    p.add_argument("--precision", default="fp32", help="estimator precision path (see e2depth bench)")
+    p.add_argument(
+        "--precision", default="fp32", help="fp32 (reference), auto (by CPU features, as the node) or a fast path"
+    )
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
     p.add_argument("--output", type=Path, help="write the result as JSON here")
@@ -83,7 +85,9 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", stream=sys.stderr)
     try:
         from e2depth_ros.model import DepthEstimator
+        from e2depth_ros.model.shipped import require_checkpoint
 
+        args.checkpoint = require_checkpoint(args.checkpoint)
         estimator = DepthEstimator.from_checkpoint(args.checkpoint, device=args.device, precision=args.precision)
         config = ReplayConfig(
             events_topic=args.events_topic,

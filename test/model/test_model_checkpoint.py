@@ -158,7 +158,7 @@ def test_random_bytes(tmp_path):
 
 def test_pickle_with_code_is_refused_not_executed(tmp_path):
     path = _save(tmp_path, {"arch": "E2VIDRecurrent", "state_dict": {}, "model": {"num_bins": 5}, "x": Path("/")})
-    with pytest.raises(CheckpointError, match="unsafe pickle"):
+    with pytest.raises(CheckpointError, match=r"refusing to load a checkpoint that needs code to unpickle .*Path"):
         load_checkpoint(path)
 
 
