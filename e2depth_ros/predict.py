@@ -85,7 +85,7 @@ def _parser() -> argparse.ArgumentParser:
         prog="e2depth predict", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument(
-        "--checkpoint", type=Path, help="official .pth.tar (either layout) or our checkpoint (default: the shipped model)"
+        "--checkpoint", type=Path, help="official .pth.tar (either layout) or ours (default: the shipped model)"
     )
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--voxels", help="(T, B, H, W) float32 .npy of normalised voxel grids")
@@ -109,7 +109,6 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         from e2depth_ros.camera import CameraSetup
-
         from e2depth_ros.model.shipped import require_checkpoint
 
         estimator = DepthEstimator.from_checkpoint(

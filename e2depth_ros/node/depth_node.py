@@ -34,12 +34,12 @@ from std_srvs.srv import Trigger
 
 from e2depth_ros.camera import CameraSetup, focal_from_camera_matrix
 from e2depth_ros.errors import CheckpointError, ConfigError, DecodeError, E2DepthError
+from e2depth_ros.model.precision import AUTO, resolve_precision
 from e2depth_ros.model.shipped import shipped_checkpoint
 from e2depth_ros.node.camera_info import camera_info_for, load_camera_info
 from e2depth_ros.node.image_conversion import colorize_log_depth, depth_image, header, mask_invalid, rgb_image
 from e2depth_ros.node.inference_worker import InferenceWorker
 from e2depth_ros.node.parameters import DVS_EVENT_ARRAY, EVENT_PACKET, PARAMETERS, NodeConfig, read_config
-from e2depth_ros.model.precision import AUTO, resolve_precision
 from e2depth_ros.node.qos import events_qos, output_qos
 from e2depth_ros.node.stats import Timings, diagnostic_status, log_line, stats_dict, stats_json
 from e2depth_ros.pipeline import DepthPipeline

@@ -20,8 +20,8 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from e2depth_ros.camera import CAMERA_MODES, SPLAT_MODES
 from e2depth_ros.depth_encoding import DEFAULT_ALPHA, DEFAULT_MAX_DEPTH_M
 from e2depth_ros.errors import ConfigError
-from e2depth_ros.node.inference_worker import BACKLOG_POLICIES
 from e2depth_ros.model.precision import PRECISION_CHOICES
+from e2depth_ros.node.inference_worker import BACKLOG_POLICIES
 from e2depth_ros.node.qos import DEFAULT_EVENTS_DEPTH, RELIABILITY
 
 if TYPE_CHECKING:

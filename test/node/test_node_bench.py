@@ -7,8 +7,8 @@ import pytest
 from rclpy.serialization import serialize_message
 
 from e2depth_ros.bench import node as bench_node
-from e2depth_ros.node.image_conversion import depth_image, header
 from e2depth_ros.model.precision import PRECISION_CHOICES
+from e2depth_ros.node.image_conversion import depth_image, header
 
 
 @pytest.mark.parametrize("stamp_ns", [0, 1_234_567_890_123, 2**31 * 1_000_000_000 - 1])
