@@ -18,6 +18,8 @@
   <exec_depend>event_camera_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- compiled event decoders (msg_adapters.kernels); without it the slower numpy decoders run -->
+  <exec_depend>python3-numba</exec_depend>
   <!-- rosdep key for the system package; python3-pytorch-pip is the pip alternative -->
   <exec_depend>python3-torch</exec_depend>
 

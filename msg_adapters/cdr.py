@@ -23,7 +23,10 @@ __all__ = [
     "NS_PER_S",
     "CdrReader",
     "CdrWriter",
+    "Layout",
     "as_buffer",
+    "fast_header",
+    "layout_prefix",
     "split_stamp",
 ]
 
@@ -53,6 +56,83 @@ def as_buffer(raw: bytes | bytearray | memoryview | np.ndarray) -> np.ndarray:
     except TypeError as err:
         msg = f"message buffer must be bytes-like, got {type(raw).__name__}"
         raise DecodeError(msg) from err
+
+
+#: little-endian CDR message start: encapsulation id bytes, options, header.stamp, frame_id length
+_LE_PREFIX = struct.Struct("<BB2xiII")
+_HEADER_END = 16  # where frame_id's bytes start
+
+
+def fast_header(raw: bytes | np.ndarray) -> tuple[int, str, int] | None:
+    """``(stamp_ns, frame_id, offset after frame_id)`` of a little-endian CDR message, or None.
+
+    The per-message fast path: one unpack and one slice instead of the checked
+    field-by-field :class:`CdrReader`.  None means "not the plain case" (big
+    endian, truncated, an empty or unterminated frame_id, another encapsulation);
+    callers then use :class:`CdrReader`, which raises the exact error.
+    ``raw`` is ``bytes`` or a uint8 array.
+    """
+    if len(raw) < _HEADER_END:
+        return None
+    b0, b1, sec, nsec, length = _LE_PREFIX.unpack_from(raw, 0)
+    end = _HEADER_END + length
+    if b0 != 0 or b1 != CDR_LE or length == 0 or end > len(raw) or raw[end - 1] != 0:
+        return None
+    return sec * NS_PER_S + nsec, bytes(raw[_HEADER_END : end - 1]).decode("utf-8", errors="replace"), end
+
+
+def layout_prefix(frame_id_end: int) -> tuple[tuple[int, int], str, int]:
+    """For a :class:`Layout` after :func:`fast_header`: (frame_id string range, the format up to the next field,
+    that field's 4-aligned offset); the format unpacks the encapsulation id bytes and the stamp."""
+    at = frame_id_end + (-frame_id_end & 3)
+    return (_HEADER_END - 4, frame_id_end), f"{_LE_PREFIX.format[:-1]}{at - _HEADER_END + 4}x", at
+
+
+class Layout:
+    """The byte layout of a stream's little-endian messages, learnt from one of them.
+
+    Why: while a stream's strings (frame_id, encoding) repeat byte for byte,
+    every header field sits at the same offset, so a header is read with one
+    comparison per string and one precompiled unpack, about a quarter of the
+    cost of :func:`fast_header` and the field unpacks after it.
+
+    Subclasses give :meth:`find` (the fast-path header of a message and what
+    their ``__init__`` needs to learn from it) and :meth:`header` (the header
+    from the unpacked fields, or None when they are not the plain case), and
+    call :meth:`_learn` with the ``strings``, (start, end) byte ranges of
+    ``raw`` that must match (each u32 length included), the ``fmt`` that
+    unpacks the fields from byte 0 (``struct`` pad bytes over the strings) and
+    ``size``, the smallest valid message (the payload start).
+    """
+
+    __slots__ = ("_strings", "_struct", "size")
+
+    def _learn(self, raw: bytes, strings: tuple[tuple[int, int], ...], fmt: str, size: int) -> None:
+        self._strings = tuple((start, raw[start:end]) for start, end in strings)
+        self._struct = struct.Struct(fmt)
+        self.size = size
+
+    @staticmethod
+    def find(raw: bytes) -> tuple | None:
+        raise NotImplementedError
+
+    def header(self, fields: tuple, raw: bytes) -> tuple | None:
+        raise NotImplementedError
+
+    @classmethod
+    def learn(cls, raw: bytes) -> Layout | None:
+        """The layout of ``raw``, or None when it is not the plain little-endian case."""
+        found = cls.find(raw)
+        return None if found is None else cls(raw, *found)
+
+    def read(self, raw: bytes) -> tuple | None:
+        """The header of ``raw`` (bytes) when it has this layout (same strings, plain case), else None."""
+        if len(raw) < self.size:
+            return None
+        for start, string in self._strings:
+            if not raw.startswith(string, start):
+                return None
+        return self.header(self._struct.unpack_from(raw), raw)
 
 
 def split_stamp(stamp_ns: int) -> tuple[int, int]:

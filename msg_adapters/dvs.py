@@ -13,13 +13,16 @@ which needs no padding copy and never reads past the last byte.
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 
 import numpy as np
 
 from e2depth_ros.errors import DecodeError
 from e2depth_ros.types import EventBatch
-from msg_adapters.cdr import NS_PER_S, CdrReader, CdrWriter
-from msg_adapters.geometry import make_batch
+from msg_adapters import backend
+from msg_adapters.backend import Arena
+from msg_adapters.cdr import CDR_LE, NS_PER_S, CdrReader, CdrWriter, Layout, as_buffer, fast_header, layout_prefix
+from msg_adapters.geometry import make_batch, new_batch
 
 __all__ = [
     "FIRST_EVENT_OFFSETS",
@@ -27,6 +30,7 @@ __all__ = [
     "LAST_EVENT_SIZE",
     "MAX_TRAILING_BYTES",
     "TYPE_NAME",
+    "DvsLayout",
     "decode_event_array",
     "encode_event_array",
 ]
@@ -103,31 +107,109 @@ def decode_fields(
     return x, y, t, p
 
 
-def decode_event_array(raw: bytes | memoryview | np.ndarray) -> EventBatch:
+_LE_COUNTS = struct.Struct("<III")  # height, width, events count
+#: ``scan`` argument of :func:`decode_event_array` meaning "the compiled scan when numba runs, else numpy"
+AUTO = "auto"
+
+
+#: (stamp_ns, frame_id, height, width, events count, events start) of a message header
+Head = tuple[int, str, int, int, int, int]
+
+
+def decode_event_array(
+    raw: bytes | memoryview | np.ndarray,
+    scan: Callable[..., int] | str | None = AUTO,
+    arena: Arena | None = None,
+    head: Head | None = None,
+) -> EventBatch:
     """Decode one serialized ``dvs_msgs/msg/EventArray`` (with its 4-byte encapsulation header).
 
     Event times are ``ts.sec * 1e9 + ts.nanosec`` in int64 ns; polarity
     ``true`` -> +1, ``false`` -> -1.  Raises DecodeError on truncation, a lying
     event count or more than :data:`MAX_TRAILING_BYTES` unexplained trailing bytes.
+    ``scan``, ``arena`` and ``head`` come from a :class:`~msg_adapters.StreamDecoder`:
+    the compiled scan (None: numpy), the output block and the header read
+    through the stream's :class:`DvsLayout`.  Little-endian messages take a
+    fast header path and the compiled scan, big-endian ones numpy.
     """
-    reader = CdrReader(raw, TYPE_NAME)
-    stamp_ns, frame_id = reader.header()
-    height, width, n = reader.scalars("III", ("height", "width", "events count"))
+    buf = raw if type(raw) is bytes else as_buffer(raw)
+    if head is None:
+        head = _fast_head(buf)
+    if head is None:
+        reader = CdrReader(buf, TYPE_NAME)
+        stamp_ns, frame_id = reader.header()
+        height, width, n = reader.scalars("III", ("height", "width", "events count"))
+        _check_length(n, reader.remaining)
+        start, little = reader.pos, reader.little
+    else:
+        stamp_ns, frame_id, height, width, n, start = head
+        little = True
+    if scan == AUTO:
+        scan = backend.scan("dvs")
+    if n and little and scan is not None:
+        arena = Arena(block=0) if arena is None else arena
+        x, y, t, p, dropped = backend.run_scan(scan, arena, arena.state, buf, start, n, 0, width, height)
+        return new_batch(x, y, t, p, width, height, frame_id, stamp_ns, dropped)
+    if n == 0:
+        return EventBatch.empty(width, height, frame_id, stamp_ns)
+    x, y, t, p = decode_fields(as_buffer(buf), "<" if little else ">", start, n)
+    return make_batch(x, y, t, p, width, height, frame_id, stamp_ns)
+
+
+def _fast_head(buf: bytes | np.ndarray) -> Head | None:
+    """The header of a plain little-endian message, or None (see :func:`~msg_adapters.cdr.fast_header`)."""
+    found = _fast_head_at(buf)
+    return None if found is None else found[0]
+
+
+def _fast_head_at(buf: bytes | np.ndarray) -> tuple[Head, int] | None:
+    """(header, end of frame_id) of a plain little-endian message, or None."""
+    head = fast_header(buf)
+    if head is None:
+        return None
+    stamp_ns, frame_id, frame_id_end = head
+    pos = frame_id_end + (-frame_id_end & 3)
+    if pos + _LE_COUNTS.size > len(buf):
+        return None
+    height, width, n = _LE_COUNTS.unpack_from(buf, pos)
+    start = pos + _LE_COUNTS.size
+    if not 0 <= len(buf) - start - events_nbytes(n) <= MAX_TRAILING_BYTES:
+        return None
+    return (stamp_ns, frame_id, height, width, n, start), frame_id_end
+
+
+def _check_length(n: int, remaining: int) -> None:
+    """Raise unless ``n`` events fill ``remaining`` bytes up to at most MAX_TRAILING_BYTES of padding."""
     need = events_nbytes(n)
-    if need > reader.remaining:
+    if need > remaining:
         msg = (
-            f"{TYPE_NAME}: events count {n} needs {need} bytes, only {reader.remaining} left "
-            "(truncated buffer or lying count)"
+            f"{TYPE_NAME}: events count {n} needs {need} bytes, only {remaining} left (truncated buffer or lying count)"
         )
         raise DecodeError(msg)
-    trailing = reader.remaining - need
+    trailing = remaining - need
     if trailing > MAX_TRAILING_BYTES:
         msg = f"{TYPE_NAME}: {trailing} bytes left after {n} events (wrong length or lying count)"
         raise DecodeError(msg)
-    if n == 0:
-        return EventBatch.empty(width, height, frame_id, stamp_ns)
-    x, y, t, p = decode_fields(reader.buf, reader.order, reader.pos, n)
-    return make_batch(x, y, t, p, width, height, frame_id, stamp_ns)
+
+
+class DvsLayout(Layout):
+    """A stream's EventArray header layout (see :class:`~msg_adapters.cdr.Layout`): one unpack per message."""
+
+    __slots__ = ("frame_id", "start")
+
+    def __init__(self, raw: bytes, head: Head, frame_id_end: int) -> None:
+        _, self.frame_id, _, _, _, self.start = head
+        frame_id, fmt, _ = layout_prefix(frame_id_end)
+        self._learn(raw, (frame_id,), fmt + "III", self.start)
+
+    find = staticmethod(_fast_head_at)
+
+    def header(self, fields: tuple, raw: bytes) -> Head | None:
+        b0, b1, sec, nsec, height, width, n = fields
+        start = self.start
+        if b0 or b1 != CDR_LE or not 0 <= len(raw) - start - events_nbytes(n) <= MAX_TRAILING_BYTES:
+            return None
+        return sec * NS_PER_S + nsec, self.frame_id, height, width, n, start
 
 
 def encode_fields(x: np.ndarray, y: np.ndarray, t: np.ndarray, p: np.ndarray) -> bytes:

@@ -3,8 +3,9 @@
 16-bit words, code in bits 12-15 (layouts as in event_camera_codecs
 ``evt3_types.h``/``evt3_decoder.h``).  The decoder is stateful across packets
 (current y, time high with 24-bit rollovers, time low, vector base x and
-polarity, whether a valid time has been seen) and is vectorised with running
-counts (:mod:`msg_adapters.tokens`).  Time: ``t_ns = ((rollovers << 24) |
+polarity, whether a valid time has been seen).  It runs the compiled scan
+(:mod:`msg_adapters.kernels`), or this numpy decoder, vectorised with running
+counts (:mod:`msg_adapters.tokens`), as the fallback.  Time: ``t_ns = ((rollovers << 24) |
 high << 12 | low) * 1000``; like the upstream decoder the packet's
 ``time_base`` is not used (metavision_driver sets it to 0), and nothing is
 emitted before a TIME_HIGH followed by a TIME_LOW has been seen.
@@ -15,9 +16,10 @@ from __future__ import annotations
 import numpy as np
 
 from e2depth_ros.errors import DecodeError
-from msg_adapters.payload import PayloadDecoderBase
+from msg_adapters.payload import state_field
 from msg_adapters.tokens import (
     PAYLOAD_MASK,
+    TokenDecoderBase,
     as_words,
     changed,
     codes,
@@ -68,18 +70,30 @@ ROLLOVER_SHIFT = 24
 #: larger jumps between consecutive events cannot be told from time-high jitter after a wrap
 MAX_ENCODABLE_GAP_US = (1 << ROLLOVER_SHIFT) - (ROLLOVER_MIN_DISTANCE + 1) * (1 << 12)
 NS_PER_US = 1000
-#: bit c set for every code c outside KNOWN_CODES, and for the vector codes (which need the general path)
-_UNKNOWN_BITS = sum(1 << c for c in range(16) if c not in KNOWN_CODES)
+#: bit c set for every code c outside KNOWN_CODES (also read by the compiled scan)
+UNKNOWN_BITS = sum(1 << c for c in range(16) if c not in KNOWN_CODES)
+#: bit c set for the vector codes (which need the general numpy path)
 _VECTOR_BITS = (1 << VECT_BASE_X) | (1 << VECT_12) | (1 << VECT_8)
 
 
-class Evt3Decoder(PayloadDecoderBase):
-    """Stateful evt3 decoder for one stream (one sensor); :meth:`reset` on a stream restart."""
+class Evt3Decoder(TokenDecoderBase):
+    """Stateful evt3 decoder for one stream (one sensor; carried fields: the ``state`` slots below)."""
+
+    ENCODING = ENCODING
+    y = state_field(0)
+    time_low = state_field(1)
+    time_high = state_field(2)  # rollover bits << 24 | high << 12, as upstream's timeHigh_
+    polarity = state_field(3)
+    base_x = state_field(4)
+    has_valid_time = state_field(5)
+
+    def bad_word(self, index: int, value: int, count: int) -> DecodeError:
+        return DecodeError(f"{ENCODING}: unsupported code {value} at word {index} of {count}")
 
     def reset(self) -> None:
         self.y = 0
         self.time_low = 0
-        self.time_high = 0  # rollover bits << 24 | high << 12, as upstream's timeHigh_
+        self.time_high = 0
         self.polarity = 0
         self.base_x = 0
         self.has_valid_time = False
@@ -101,10 +115,9 @@ class Evt3Decoder(PayloadDecoderBase):
         start = start if found else n
         # the set of codes present, as bits: one vector shift and one OR reduction over the packet
         present = int(np.bitwise_or.reduce(np.uint16(1) << code[start:], initial=0))
-        if present & _UNKNOWN_BITS:
-            i = start + int(np.argmax((np.uint16(_UNKNOWN_BITS) >> code[start:]) & 1))
-            msg = f"{ENCODING}: unsupported code {int(code[i])} at word {i} of {n}"
-            raise DecodeError(msg)
+        if present & UNKNOWN_BITS:
+            i = start + int(np.argmax((np.uint16(UNKNOWN_BITS) >> code[start:]) & 1))
+            raise self.bad_word(i, int(code[i]), n)
         if start:
             # upstream skips everything but the time words before the first valid time
             code = code.copy()

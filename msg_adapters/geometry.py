@@ -2,11 +2,79 @@
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
+
 import numpy as np
 
 from e2depth_ros.types import EventBatch
 
-__all__ = ["make_batch"]
+__all__ = ["in_sensor", "make_batch", "new_batch"]
+
+#: the EventBatch fields, in order, that :func:`new_batch` sets
+BATCH_FIELDS = ("x", "y", "t", "p", "width", "height", "frame_id", "stamp_ns", "dropped")
+
+
+def _batch_constructor() -> Callable[..., EventBatch]:
+    """``EventBatch(...)`` for decoded fields, setting the slots directly when that is equivalent.
+
+    Why: the frozen dataclass ``__init__`` costs about a microsecond per
+    message, a fifth of a small message's budget.  The direct path is used only
+    while EventBatch has exactly :data:`BATCH_FIELDS` as slots and no
+    ``__post_init__``; otherwise it is the dataclass constructor itself.
+    """
+    names = tuple(f.name for f in dataclasses.fields(EventBatch))
+    if names != BATCH_FIELDS or hasattr(EventBatch, "__post_init__") or EventBatch.__slots__ != names:
+        return EventBatch
+    setters = tuple(getattr(EventBatch, name).__set__ for name in names)
+    sx, sy, st, sp, sw, sh, sf, ss, sd = setters
+    new = object.__new__
+
+    def construct(
+        x: np.ndarray,
+        y: np.ndarray,
+        t: np.ndarray,
+        p: np.ndarray,
+        width: int,
+        height: int,
+        frame_id: str,
+        stamp_ns: int,
+        dropped: int,
+    ) -> EventBatch:
+        batch = new(EventBatch)
+        sx(batch, x)
+        sy(batch, y)
+        st(batch, t)
+        sp(batch, p)
+        sw(batch, width)
+        sh(batch, height)
+        sf(batch, frame_id)
+        ss(batch, stamp_ns)
+        sd(batch, dropped)
+        return batch
+
+    return construct
+
+
+#: ``new_batch(x, y, t, p, width, height, frame_id, stamp_ns, dropped)``: an EventBatch of already checked fields
+new_batch = _batch_constructor()
+
+
+def in_sensor(
+    x: np.ndarray, y: np.ndarray, t: np.ndarray, p: np.ndarray, width: int, height: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """(x u16, y u16, t, p, dropped): the events with ``x < width`` and ``y < height``, and how many others.
+
+    Out-of-geometry events are removed, never clamped into other pixels.  ``x``
+    and ``y`` may be any integer dtype (wide ones are checked before the cast to u16).
+    """
+    n_out = 0
+    # two max reductions are far cheaper than the masks, and events outside the sensor are rare
+    if x.size and (int(x.max()) >= width or int(y.max()) >= height):
+        keep = (x < width) & (y < height)
+        n_out = int(x.size - np.count_nonzero(keep))
+        x, y, t, p = (np.compress(keep, a) for a in (x, y, t, p))
+    return x.astype(np.uint16, copy=False), y.astype(np.uint16, copy=False), t, p, n_out
 
 
 def make_batch(
@@ -20,19 +88,10 @@ def make_batch(
     stamp_ns: int,
     dropped: int = 0,
 ) -> EventBatch:
-    """An :class:`EventBatch` of the events with ``x < width`` and ``y < height``.
+    """An :class:`EventBatch` of the events inside the sensor (see :func:`in_sensor`).
 
-    Out-of-geometry events are removed (never clamped into other pixels) and
-    added to ``dropped`` on top of what the format decoder already discarded.
-    ``t`` and ``p`` are (N,) arrays in the batch dtypes (i64, i8); ``x`` and
-    ``y`` may be any integer dtype (wide ones are checked before the cast to u16).
+    ``dropped`` is what the format decoder already discarded; the out-of-sensor
+    count is added to it.  ``t`` and ``p`` are (N,) arrays in the batch dtypes (i64, i8).
     """
-    n_out = 0
-    # two max reductions are far cheaper than the masks, and events outside the sensor are rare
-    if x.size and (int(x.max()) >= width or int(y.max()) >= height):
-        keep = (x < width) & (y < height)
-        n_out = int(x.size - np.count_nonzero(keep))
-        x, y, t, p = (np.compress(keep, a) for a in (x, y, t, p))
-    x = x.astype(np.uint16, copy=False)
-    y = y.astype(np.uint16, copy=False)
+    x, y, t, p, n_out = in_sensor(x, y, t, p, width, height)
     return EventBatch(x, y, t, p, int(width), int(height), frame_id, int(stamp_ns), int(dropped) + n_out)

@@ -36,18 +36,26 @@ def _dtype(big_endian: bool) -> np.dtype:
 class LibcaerDecoder(PayloadDecoderBase):
     """libcaer decoder; stateless, every packet carries its own time base."""
 
+    ENCODING = ENCODING
+    UNIT = EVENT_SIZE
+    UNIT_NAME = "8-byte events"
+    WORD = 4
+
+    def bad_word(self, index: int, value: int, count: int) -> DecodeError:
+        del count
+        return DecodeError(f"{ENCODING}: negative timestamp {value} µs at event {index} (not a 31-bit counter)")
+
     def decode(
         self, payload: np.ndarray, time_base: int, big_endian: bool
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(x, y, t ns, p ±1) of one packet's payload (uint8 bytes)."""
-        require_whole(payload, EVENT_SIZE, ENCODING, "8-byte events")
+        require_whole(payload, EVENT_SIZE, ENCODING, self.UNIT_NAME)
         ev = payload.view(_dtype(big_endian))
         data = ev["data"]
         ts = ev["ts"].astype(np.int64)
         if ts.size and ts.min() < 0:
             i = int(np.argmax(ts < 0))
-            msg = f"{ENCODING}: negative timestamp {int(ts[i])} µs at event {i} (not a 31-bit counter)"
-            raise DecodeError(msg)
+            raise self.bad_word(i, int(ts[i]), ts.size)
         rollovers = np.zeros(ts.shape[0], np.int64)
         np.cumsum(ts[1:] < ts[:-1], out=rollovers[1:])
         t = (rollovers << TS_OVERFLOW_SHIFT) + ts

@@ -5,16 +5,19 @@
 ``t_ns = time_base + ((high << 12) | low) * 1000``: the 24-bit µs offset is
 relative to ``time_base`` and restarts at 0 in every message, while the
 current x, the vector base y and the vector polarity carry over between
-packets (decoder state).  Codes 6-15 are ignored, as upstream does.
+packets (decoder state).  Codes 6-15 are ignored, as upstream does.  The
+compiled scan (:mod:`msg_adapters.kernels`) runs by default; this numpy
+decoder is the fallback.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from msg_adapters.payload import PayloadDecoderBase
+from msg_adapters.payload import state_field
 from msg_adapters.tokens import (
     PAYLOAD_MASK,
+    TokenDecoderBase,
     as_words,
     changed,
     counts_at,
@@ -46,8 +49,13 @@ OFFSET_BITS = 24
 NS_PER_US = 1000
 
 
-class LibcaerCmpDecoder(PayloadDecoderBase):
-    """Stateful libcaer_cmp decoder for one stream; :meth:`reset` on a stream restart."""
+class LibcaerCmpDecoder(TokenDecoderBase):
+    """Stateful libcaer_cmp decoder for one stream (carried fields: the ``state`` slots below)."""
+
+    ENCODING = ENCODING
+    x = state_field(0)
+    base_y = state_field(1)
+    polarity = state_field(2)
 
     def reset(self) -> None:
         self.x = 0

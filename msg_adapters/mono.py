@@ -25,11 +25,15 @@ DT_MASK = 0xFFFFFFFF
 class MonoDecoder(PayloadDecoderBase):
     """mono decoder; stateless, every packet carries its own time base."""
 
+    ENCODING = ENCODING
+    UNIT = WORD = EVENT_SIZE
+    UNIT_NAME = "8-byte events"
+
     def decode(
         self, payload: np.ndarray, time_base: int, big_endian: bool
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(x, y, t ns, p ±1) of one packet's payload (uint8 bytes)."""
-        require_whole(payload, EVENT_SIZE, ENCODING, "8-byte events")
+        require_whole(payload, EVENT_SIZE, ENCODING, self.UNIT_NAME)
         words = payload.view(">u8" if big_endian else "<u8")
         t = (words & DT_MASK).astype(np.int64)
         t += int(time_base)

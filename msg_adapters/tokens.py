@@ -14,9 +14,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from msg_adapters.payload import require_whole
+from msg_adapters.payload import PayloadDecoderBase, require_whole
 
 __all__ = [
+    "TokenDecoderBase",
     "as_words",
     "changed",
     "codes",
@@ -67,9 +68,16 @@ def in_chunks(
     return tuple(np.concatenate(column) for column in zip(*parts, strict=True))
 
 
+class TokenDecoderBase(PayloadDecoderBase):
+    """Base of the 16-bit token decoders (evt3, libcaer_cmp): payloads are whole 16-bit words."""
+
+    UNIT = WORD = 2
+    UNIT_NAME = "16-bit words"
+
+
 def as_words(payload: np.ndarray, big_endian: bool, what: str) -> np.ndarray:
     """The 16-bit words of ``payload`` (uint8 bytes) in host order (big-endian payloads are swapped once)."""
-    require_whole(payload, 2, what, "16-bit words")
+    require_whole(payload, TokenDecoderBase.UNIT, what, TokenDecoderBase.UNIT_NAME)
     if big_endian:
         return payload.view(">u2").astype(np.uint16)
     return payload.view("<u2")

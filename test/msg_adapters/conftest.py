@@ -9,6 +9,7 @@ import pytest
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from e2depth_ros.types import EventBatch
+from msg_adapters import backend
 from msg_adapters.event_packet import write_packet
 
 INTERFACES = Path(__file__).resolve().parents[2] / "msg_adapters" / "interfaces"
@@ -46,6 +47,28 @@ def assert_same_events(a: EventBatch, b: EventBatch) -> None:
         assert got.dtype == want.dtype, name
         np.testing.assert_array_equal(got, want, err_msg=name)
     assert (a.width, a.height) == (b.width, b.height)
+
+
+def _select_path(path: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    if path == "compiled":
+        if backend.kernels() is None:
+            pytest.skip("numba is not installed: only the numpy decoders exist")
+        monkeypatch.delenv(backend.NO_NUMBA_ENV, raising=False)
+    else:
+        monkeypatch.setenv(backend.NO_NUMBA_ENV, "1")
+
+
+@pytest.fixture(params=["compiled", "numpy"])
+def decoder_path(request, monkeypatch) -> str:
+    """Run a test on the compiled scans and on the numpy fallback (``E2DEPTH_NO_NUMBA``, read per decoder)."""
+    _select_path(request.param, monkeypatch)
+    return request.param
+
+
+@pytest.fixture
+def select_path(monkeypatch):
+    """``select_path("compiled" | "numpy")``: the decoder path for the decoders built after the call."""
+    return lambda path: _select_path(path, monkeypatch)
 
 
 @pytest.fixture(scope="session")

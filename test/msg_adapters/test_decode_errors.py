@@ -11,6 +11,9 @@ import msg_adapters as ma
 from e2depth_ros.errors import DecodeError
 from msg_adapters.cdr import CdrWriter
 
+#: every test runs on the compiled scans and on the numpy fallback
+pytestmark = pytest.mark.usefixtures("decoder_path")
+
 
 def messages(batch_of):
     batch = batch_of(6, seed=9)

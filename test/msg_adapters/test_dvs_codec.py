@@ -9,6 +9,9 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 import msg_adapters as ma
 from e2depth_ros.types import EventBatch
 
+#: every test runs on the compiled scans and on the numpy fallback
+pytestmark = pytest.mark.usefixtures("decoder_path")
+
 ROS1_MSGS = {
     "dvs_msgs/msg/Event": "uint16 x\nuint16 y\ntime ts\nbool polarity\n",
     "dvs_msgs/msg/EventArray": "std_msgs/Header header\nuint32 height\nuint32 width\ndvs_msgs/Event[] events\n",

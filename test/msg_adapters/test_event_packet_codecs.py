@@ -14,6 +14,8 @@ from msg_adapters.evt3 import Evt3Decoder
 from msg_adapters.libcaer_cmp import LibcaerCmpDecoder
 
 ENCODINGS = ["evt3", "libcaer_cmp", "libcaer", "mono"]
+#: the decoding tests run on the compiled scans and on the numpy fallback
+on_both_paths = pytest.mark.usefixtures("decoder_path")
 
 
 def evt3_batch(batch: EventBatch) -> EventBatch:
@@ -22,6 +24,7 @@ def evt3_batch(batch: EventBatch) -> EventBatch:
     return EventBatch(batch.x, batch.y, t, batch.p, batch.width, batch.height, "cam")
 
 
+@on_both_paths
 @pytest.mark.parametrize("encoding", ENCODINGS)
 @pytest.mark.parametrize("big_endian", [False, True])
 @pytest.mark.parametrize("n", [0, 1, 500])
@@ -40,6 +43,7 @@ def test_roundtrip_and_rosbags_envelope(typestore, batch_of, same_events, encodi
     same_events(ma.decode(ma.EVENT_PACKET, assert_same), batch)
 
 
+@on_both_paths
 @pytest.mark.parametrize("encoding", ENCODINGS)
 def test_matches_rclpy_serialization(rclpy_types, batch_of, same_events, encoding):
     serialize_message, deserialize_message, _, event_packet = rclpy_types
@@ -55,6 +59,7 @@ def test_matches_rclpy_serialization(rclpy_types, batch_of, same_events, encodin
     same_events(ma.decode(ma.EVENT_PACKET, serialize_message(msg)), batch)
 
 
+@on_both_paths
 def test_libcaer_time_base_and_rollover(batch_of, same_events):
     batch = batch_of(200, seed=2)
     # offsets from time_base start 20 ms before the 31-bit µs counter wraps, so it wraps inside the packet
@@ -65,6 +70,7 @@ def test_libcaer_time_base_and_rollover(batch_of, same_events):
     same_events(ma.decode(ma.EVENT_PACKET, raw), batch)
 
 
+@on_both_paths
 def test_evt3_stream_state_and_rollover_across_packets(batch_of, same_events):
     """Split a stream that crosses the 24-bit µs wrap into packets; only a StreamDecoder gets it right."""
     batch = batch_of(3000, seed=4)
@@ -82,6 +88,7 @@ def test_evt3_stream_state_and_rollover_across_packets(batch_of, same_events):
     assert not np.array_equal(fresh.t, stream.t[2500:])
 
 
+@on_both_paths
 def test_seq_gaps_are_counted(batch_of):
     decoder = ma.StreamDecoder(ma.EVENT_PACKET)
     batch = batch_of(5, seed=1)
@@ -177,8 +184,25 @@ def as_tuples(batch: EventBatch) -> list[tuple]:
 
 @pytest.fixture(params=["default", "numpy"])
 def scan_backend(request, monkeypatch):
-    """The token scan runs on torch when installed; also check the numpy fallback."""
+    """The numpy decoders' token scan runs on torch when installed; also check the numpy fallback."""
     if request.param == "numpy":
+        monkeypatch.setattr(tokens, "_torch_cumsum", lambda: None)
+    return request.param
+
+
+#: (decoder path, numpy chunk size, numpy scan back end): the compiled scan, and the numpy decoders in every
+#: chunking on both prefix-sum back ends
+TOKEN_PATHS = [("compiled", None, "default"), *(("numpy", c, s) for c in (None, 7, 64) for s in ("default", "numpy"))]
+
+
+@pytest.fixture(params=TOKEN_PATHS, ids=lambda p: "-".join(map(str, p)))
+def token_path(request, monkeypatch, select_path):
+    """One decoder configuration of :data:`TOKEN_PATHS` for the per-word reference tests."""
+    path, chunk, scan = request.param
+    select_path(path)
+    if chunk:  # large packets are decoded in chunks of words with state carried between them
+        monkeypatch.setattr(tokens, "CHUNK_WORDS", chunk)
+    if scan == "numpy":
         monkeypatch.setattr(tokens, "_torch_cumsum", lambda: None)
     return request.param
 
@@ -193,11 +217,8 @@ LIBCAER_CMP_CODES = {"all": [0, 1, 1, 2, 2, 3, 3, 3, 4, 5, 5, 6, 9], "no_vectors
 
 
 @pytest.mark.parametrize("mix", sorted(EVT3_CODES))
-@pytest.mark.parametrize("chunk", [None, 7, 64])
 @pytest.mark.parametrize("seed", range(6))
-def test_evt3_vectorised_matches_reference(seed, chunk, mix, monkeypatch, packet_of, scan_backend):
-    if chunk:  # large packets are decoded in chunks of words with state carried between them
-        monkeypatch.setattr(tokens, "CHUNK_WORDS", chunk)
+def test_evt3_vectorised_matches_reference(seed, mix, packet_of, token_path):
     rng = np.random.default_rng(seed)
     words = random_words(rng, EVT3_CODES[mix], 400)
     words[100] = 8 << 12 | 4095  # force a wrap later in the stream
@@ -215,11 +236,8 @@ def test_evt3_vectorised_matches_reference(seed, chunk, mix, monkeypatch, packet
 
 
 @pytest.mark.parametrize("mix", sorted(LIBCAER_CMP_CODES))
-@pytest.mark.parametrize("chunk", [None, 7, 64])
 @pytest.mark.parametrize("seed", range(6))
-def test_libcaer_cmp_vectorised_matches_reference(seed, chunk, mix, monkeypatch, packet_of, scan_backend):
-    if chunk:
-        monkeypatch.setattr(tokens, "CHUNK_WORDS", chunk)
+def test_libcaer_cmp_vectorised_matches_reference(seed, mix, packet_of, token_path):
     rng = np.random.default_rng(100 + seed)
     words = random_words(rng, LIBCAER_CMP_CODES[mix], 400)
     state = {"x": 0, "base": 0, "pol": 0}
@@ -233,17 +251,25 @@ def test_libcaer_cmp_vectorised_matches_reference(seed, chunk, mix, monkeypatch,
     assert got == want
 
 
+def payload_events(decoder, words: list[int]) -> tuple[list[int], list[int], list[int]]:
+    """(x, y, t) of one little-endian payload of ``words`` through ``decode_events`` on a 99x99 sensor."""
+    payload = np.array(words, "<u2").tobytes()
+    x, y, t, _, _ = decoder.decode_events(payload, 0, len(payload), 0, False, 99, 99)
+    return x.tolist(), y.tolist(), t.tolist()
+
+
+@on_both_paths
 def test_reset_forgets_stream_state():
     decoder = Evt3Decoder()
-    words = np.array([8 << 12 | 1, 6 << 12 | 2, 0 << 12 | 5, 2 << 12 | 7], "<u2").view(np.uint8)
-    assert decoder.decode(words, 0, False)[0].tolist() == [7]
+    words = [8 << 12 | 1, 6 << 12 | 2, 0 << 12 | 5, 2 << 12 | 7]
+    assert payload_events(decoder, words) == ([7], [5], [((1 << 12) | 2) * 1000])
     decoder.reset()
-    assert decoder.decode(words[4:], 0, False)[0].size == 0  # no valid time after a reset
+    assert payload_events(decoder, words[3:]) == ([], [], [])  # no valid time after a reset
     cmp = LibcaerCmpDecoder()
-    cmp.decode(np.array([2 << 12 | 9], "<u2").view(np.uint8), 0, False)
-    assert cmp.decode(np.array([3 << 12 | 1], "<u2").view(np.uint8), 0, False)[0].tolist() == [9]
+    payload_events(cmp, [2 << 12 | 9])
+    assert payload_events(cmp, [3 << 12 | 1])[0] == [9]
     cmp.reset()
-    assert cmp.decode(np.array([3 << 12 | 1], "<u2").view(np.uint8), 0, False)[0].tolist() == [0]
+    assert payload_events(cmp, [3 << 12 | 1])[0] == [0]
 
 
 @pytest.mark.parametrize("kinds", [(3,), (3, 5), (0, 2, 7)])
@@ -255,3 +281,59 @@ def test_counts_at_matches_per_kind_cumsum(kinds, scan_backend):
     got = tokens.counts_at(code, kinds, at)
     for kind, count in zip(kinds, got, strict=True):
         np.testing.assert_array_equal(count, np.cumsum(code == kind)[at])
+
+
+@pytest.mark.parametrize(("encoding", "mix"), [("evt3", "all"), ("libcaer_cmp", "all"), ("evt3", "no_vectors")])
+def test_stream_state_carries_between_compiled_and_numpy_decoders(encoding, mix, select_path):
+    """The two paths keep the same state layout: hand it over every packet and still match the reference."""
+    select_path("compiled")
+    compiled = ma.DECODERS[encoding]()
+    select_path("numpy")
+    fallback = ma.DECODERS[encoding]()
+    assert compiled._scan is not None and fallback._scan is None
+    rng = np.random.default_rng(7)
+    codes = EVT3_CODES[mix] if encoding == "evt3" else LIBCAER_CMP_CODES[mix]
+    words = random_words(rng, codes, 600)
+    state = {"valid": False, "high": 0, "low": 0, "y": 0, "base": 0, "pol": 0, "x": 0}
+    time_base = 0 if encoding == "evt3" else 10**18
+    got, want = [], []
+    cuts = [0, 3, 50, 51, 200, 333, 334, 600]
+    for k, (lo, hi) in enumerate(itertools.pairwise(cuts)):
+        source, target = (compiled, fallback) if k % 2 else (fallback, compiled)
+        target.state[:] = source.state
+        if encoding == "evt3":
+            want += ref_evt3(words[lo:hi], state, 40, 30)
+        else:
+            want += ref_libcaer_cmp(words[lo:hi], state, time_base, 40, 30)
+        payload = np.array(words[lo:hi], "<u2").tobytes()
+        x, y, t, p, _ = target.decode_events(payload, 0, len(payload), time_base, False, 40, 30)
+        got += list(zip(x.tolist(), y.tolist(), t.tolist(), ((p + 1) // 2).tolist(), strict=True))
+    assert len(want) > 50
+    assert got == want
+
+
+@pytest.mark.parametrize("encoding", ["evt3", "libcaer_cmp"])
+def test_exactly_sized_output_blocks_hold_vector_packets(encoding, monkeypatch, packet_of, select_path):
+    """Blocks of exactly the counted size (the bound of 12 or 8 per vector word does not fit): the exact count
+    with its spare slot is right, or the candidate writes past the events would corrupt the first events."""
+    select_path("compiled")
+    monkeypatch.setattr(ma.backend, "ARENA_EVENTS", 1)
+    rng = np.random.default_rng(21)
+    if encoding == "evt3":  # extra vector words, and a full VECT_12 right after the first valid time
+        words = random_words(rng, [*EVT3_CODES["all"], 4, 5, 5], 300)
+        words[:3] = [8 << 12 | 1, 6 << 12 | 2, 4 << 12 | 0xFFF]
+    else:
+        words = random_words(rng, [*LIBCAER_CMP_CODES["all"], 5, 5], 300)
+        words[:3] = [2 << 12 | 1, 5 << 12 | 0xFF, 0]
+    state = {"valid": False, "high": 0, "low": 0, "y": 0, "base": 0, "pol": 0, "x": 0}
+    decoder = ma.StreamDecoder(ma.EVENT_PACKET)
+    got, want = [], []
+    for lo, hi in [(0, 100), (100, 101), (101, 300)]:
+        if encoding == "evt3":
+            want += ref_evt3(words[lo:hi], state, 2048, 2048)
+        else:
+            want += ref_libcaer_cmp(words[lo:hi], state, 0, 2048, 2048)
+        payload = np.array(words[lo:hi], "<u2").tobytes()
+        got += as_tuples(decoder.decode(packet_of(encoding, payload, width=2048, height=2048)))
+    assert len(want) > 300
+    assert got == want
