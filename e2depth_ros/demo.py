@@ -1,9 +1,10 @@
 """``e2depth demo``: the built-in end-to-end run (what ``make demo`` starts).
 
-1. simulate a short DENSE-like sequence as an MVSEC-layout mcap bag (``e2depth simulate``);
-2. replay it through the node's pipeline (decode -> 50 ms-style windows -> voxels ->
-   recurrent network) with the shipped model from ``models/`` (random weights, said
-   loudly, when there is none);
+1. simulate a short DENSE-like sequence as an MVSEC-layout mcap bag (``e2depth simulate``,
+   346 x 260 with f ~ 190-230 px by default, like a DAVIS346);
+2. replay it through the node's pipeline (decode -> 50 ms-style windows -> canonical camera ->
+   voxels -> recurrent network -> depth back at the sensor's size) with the shipped model
+   from ``models/`` (random weights, said loudly, when there is none);
 3. print the paper's metrics next to a trivial constant-depth baseline, and where
    every output went.
 """
@@ -22,11 +23,10 @@ import numpy as np
 from e2depth_ros.errors import E2DepthError
 from e2depth_ros.model.shipped import shipped_checkpoint
 
-__all__ = ["SHIPPED_MODEL_NAME", "find_shipped_model", "main"]
+__all__ = ["find_shipped_model", "main"]
 
 log = logging.getLogger("e2depth.demo")
 
-SHIPPED_MODEL_NAME = "e2depth_sim_small.pt"
 
 _BANNER = """
 !!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!
@@ -47,9 +47,9 @@ def _parser() -> argparse.ArgumentParser:
         prog="e2depth demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("--out", type=Path, default=Path("demo_out"), help="output directory (default ./demo_out)")
-    p.add_argument("--seconds", type=float, default=3.0, help="simulated seconds")
-    p.add_argument("--width", type=int, default=173, help="sensor width in px (DAVIS346 is 346)")
-    p.add_argument("--height", type=int, default=130, help="sensor height in px (DAVIS346 is 260)")
+    p.add_argument("--seconds", type=float, default=2.0, help="simulated seconds")
+    p.add_argument("--width", type=int, default=346, help="sensor width in px (default: a DAVIS346)")
+    p.add_argument("--height", type=int, default=260, help="sensor height in px (default: a DAVIS346)")
     p.add_argument("--seed", type=int, default=7, help="simulator seed")
     p.add_argument("--checkpoint", type=Path, help="use this checkpoint instead of the shipped model")
     p.add_argument("--random-weights", action="store_true", help="ignore the shipped model")

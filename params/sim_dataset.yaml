@@ -61,3 +61,18 @@ datasets:
     camera_height: [1.0, 2.4]
     variety: true
     format: both
+  # the test sequence of `half` (index 11) rendered again at 346 x 260: the same scene, trajectory and
+  # lighting with twice the focal length (f is drawn as U(190, 230) x width / 346): checks that the
+  # canonical camera makes the depth independent of the sensor's pixel scale
+  half_test_at_346:
+    seed: 2028
+    first_index: 11
+    sequences: 1
+    seconds: 8
+    width: 346
+    height: 260
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: true
+    format: both

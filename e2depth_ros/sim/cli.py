@@ -80,6 +80,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sequences", type=int, default=None, help="sequence count (default 10; 3 with --fixture)")
     p.add_argument("--seconds", type=float, default=None, help="seconds per sequence (default 10; 1 with --fixture)")
     p.add_argument("--seed", type=int, default=0, help="dataset seed; sequence i uses SeedSequence([seed, i])")
+    p.add_argument(
+        "--first-index",
+        type=int,
+        default=0,
+        help="index of the first sequence (re-render sequence i of a dataset, e.g. at another resolution)",
+    )
     p.add_argument("--format", choices=("shards", "mcap", "both"), default="shards", help="what to write")
     p.add_argument("--width", type=int, default=None, help="image width in px (default 346; 64 with --fixture)")
     p.add_argument("--height", type=int, default=None, help="image height in px (default 260; 48 with --fixture)")
@@ -135,8 +141,8 @@ def _specs(args: argparse.Namespace) -> list[SequenceSpec]:
     height = args.height or base["height"]
     seconds = args.seconds or base["seconds"]
     n = args.sequences if args.sequences is not None else (3 if args.fixture else 10)
-    if n < 1:
-        msg = f"--sequences must be >= 1, got {n}"
+    if n < 1 or args.first_index < 0:
+        msg = f"--sequences must be >= 1 and --first-index >= 0, got {n} and {args.first_index}"
         raise E2DepthError(msg)
     focal = args.focal
     if args.hfov is not None:
@@ -149,7 +155,7 @@ def _specs(args: argparse.Namespace) -> list[SequenceSpec]:
     )
     return [
         SequenceSpec(
-            index=i,
+            index=args.first_index + i,
             seed=args.seed,
             seconds=seconds,
             width=width,

@@ -13,9 +13,14 @@ FIXTURE = Path(__file__).resolve().parents[1] / "data" / "official_fixture"
 EVENTS = [str(p) for p in sorted(FIXTURE.glob("events_0*.npy"))]
 
 
-def test_events_reproduce_the_official_outputs(tmp_path):
+@pytest.mark.parametrize(
+    "camera",
+    [[], ["--canonical-camera", "off", "--focal-px", "113"], ["--focal-px", "226"], ["--focal-px", "224"]],
+    ids=["no-focal", "transform-off", "scale-1", "within-2-percent"],
+)
+def test_events_reproduce_the_official_outputs(tmp_path, camera):
     out = tmp_path / "out.npz"
-    argv = ["predict", "--events", *EVENTS, "--height", "100", "--width", "140"]
+    argv = ["predict", "--events", *EVENTS, "--height", "100", "--width", "140", *camera]
     argv += ["--checkpoint", str(FIXTURE / "official_full.pth.tar"), "--output", str(out)]
     assert e2depth(argv) == 0
     result = np.load(out)
@@ -24,6 +29,18 @@ def test_events_reproduce_the_official_outputs(tmp_path):
     np.testing.assert_allclose(result["voxels"], np.load(FIXTURE / "voxels.npy"), rtol=1e-6, atol=1e-5)
     np.testing.assert_allclose(result["log_depth"], np.load(FIXTURE / "pred_log_depth.npy"), rtol=0, atol=1e-5)
     np.testing.assert_allclose(result["depth_m"], np.load(FIXTURE / "pred_depth_m.npy"), rtol=5e-5, atol=1e-4)
+
+
+def test_a_real_focal_change_maps_the_events_and_returns_sensor_sized_depth(tmp_path):
+    out = tmp_path / "out.npz"
+    argv = ["predict", "--events", *EVENTS, "--height", "100", "--width", "140", "--focal-px", "452"]
+    argv += ["--checkpoint", str(FIXTURE / "official_full.pth.tar"), "--output", str(out)]
+    assert e2depth(argv) == 0  # the official camera is 226 px: scale 0.5
+    result = np.load(out)
+    assert result["voxels"].shape == (4, 5, 50, 70) and result["log_depth"].shape == (4, 100, 140)
+    assert np.abs(result["log_depth"] - np.load(FIXTURE / "pred_log_depth.npy")).max() > 1e-3
+    voxels = ["predict", "--voxels", str(FIXTURE / "voxels.npy"), "--focal-px", "452", "--output", str(out)]
+    assert e2depth([*voxels, "--checkpoint", str(FIXTURE / "official_full.pth.tar")]) == 1  # needs events
 
 
 def test_voxels_input(tmp_path):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from e2depth_ros.model import load_checkpoint
@@ -67,3 +68,25 @@ def test_train_cli_errors_are_one_line(tmp_path: Path, capsys) -> None:
     assert main(["--data", str(tmp_path / "missing"), "--out", str(tmp_path / "o")]) == 1
     err = capsys.readouterr().err.strip()
     assert err.startswith("e2depth train: error:") and "missing" in err and len(err.splitlines()) == 1
+
+
+def test_train_maps_every_recording_into_the_training_camera(sim_root: Path, tmp_path: Path) -> None:
+    from e2depth_ros.camera import CameraSetup, ModelCamera
+    from e2depth_ros.train.cli import main, source_focals
+    from e2depth_ros.train.data import load_shard_sequences
+
+    focals = source_focals([sim_root], "train", camera_info_topic="/davis/left/camera_info")
+    assert len(focals) == 1 and 30.0 < focals[0] < 45.0  # the fixture's f ~ U(190, 230) * 64 / 346
+    target = 0.5 * focals[0]
+    setup = CameraSetup(model=ModelCamera(target))
+    (seq,) = load_shard_sequences(sim_root, "train", camera=setup)
+    assert seq.voxels.shape[-2:] == seq.depth_m.shape[-2:] == (24, 32)  # half of 64 x 48
+    assert seq.meta["camera"]["applied"] and seq.meta["camera"]["input_focal_source"] == "simulator meta.json"
+    valid = np.isfinite(seq.depth_m)
+    assert valid.mean() > 0.5 and np.nanmax(seq.depth_m) <= 80.0 + 1e-3  # resampled in log depth
+
+    assert main([*_args(sim_root, tmp_path / "cam", "--crop", "16"), "--canonical-focal-px", str(target)]) == 0
+    camera = load_checkpoint(tmp_path / "cam" / "last.pt").camera
+    assert camera.canonical_focal_px == pytest.approx(target) and camera.sensor == (32, 24)
+    assert main(_args(sim_root, tmp_path / "median")) == 0  # no setting: the data's median focal length
+    assert load_checkpoint(tmp_path / "median" / "last.pt").camera.canonical_focal_px == pytest.approx(focals[0])
