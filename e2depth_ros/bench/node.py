@@ -7,7 +7,9 @@ run one after the other in the same bench run so that the shared CPU's load hits
 them alike):
 
 - ``shipped fp32``: the shipped checkpoint with the parameter defaults
-  (``precision: fp32``, torch's default thread count), the reference;
+  (``precision: fp32``, torch's default thread count), the reference; both ``shipped``
+  configurations set ``focal_px: 223`` (what an MVSEC camera_info gives), so the network
+  runs in the model's canonical camera as it would on a DAVIS346;
 - ``shipped``: the shipped checkpoint with the ``params/davis346.yaml``
   performance settings (``precision: auto``, ``num_threads: 1``);
 - ``official``: random weights of the official size (base 32) at the precision
@@ -59,6 +61,8 @@ WIDTH, HEIGHT = 346, 260
 WINDOW_NS = 50_000_000
 MESSAGE_HZ = 30.0
 RATES_EV_S = (300_000, 1_000_000)
+#: an MVSEC-like DAVIS346 (what its camera_info says): the shipped model runs in its canonical camera
+DAVIS346_FOCAL_PX = "223.0"
 #: a cold torch.compile of the official-size network takes minutes on 2 busy cores (cached afterwards)
 _START_TIMEOUT_S = 600.0
 _REPO = Path(__file__).resolve().parents[2]
@@ -100,8 +104,8 @@ def official_precision(device: str) -> str:
 def setups(device: str) -> list[NodeSetup]:
     """The configurations :func:`run` measures (see the module docstring)."""
     return [
-        NodeSetup("shipped", {"precision": "fp32"}),
-        NodeSetup("shipped", {"precision": "auto", "num_threads": "1"}),
+        NodeSetup("shipped", {"precision": "fp32", "focal_px": DAVIS346_FOCAL_PX}),
+        NodeSetup("shipped", {"precision": "auto", "num_threads": "1", "focal_px": DAVIS346_FOCAL_PX}),
         NodeSetup("official", {"precision": official_precision(device), "num_threads": "1"}, official_size=True),
     ]
 

@@ -35,8 +35,9 @@ def test_setups_compare_the_reference_with_the_shipped_settings(monkeypatch):
     monkeypatch.delenv("E2DEPTH_BENCH_PRECISION", raising=False)
     setups = bench_node.setups("cpu")
     assert [s.label for s in setups] == ["shipped", "shipped", "official"]
-    assert setups[0].params == {"precision": "fp32"} and not setups[0].official_size
-    assert setups[1].params == {"precision": "auto", "num_threads": "1"}
+    davis = {"focal_px": bench_node.DAVIS346_FOCAL_PX}  # the shipped model runs in its canonical camera
+    assert setups[0].params == {"precision": "fp32", **davis} and not setups[0].official_size
+    assert setups[1].params == {"precision": "auto", "num_threads": "1", **davis}
     assert setups[2].official_size and setups[2].params["precision"] in PRECISION_CHOICES
 
 
