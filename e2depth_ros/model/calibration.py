@@ -12,7 +12,7 @@ ones (the gates' ``cat([x, h])``) get zero point 128.
 The head (5 input channels: int8 is no faster there), the last decoder and the
 fp32 prediction layer stay float, and the backend gives the ConvLSTM gates
 dynamic scales (:func:`~e2depth_ros.model.fast.quantize_gates`) before
-calibrating the rest.  On the trained ``models/e2depth_sim_small.pt`` over 59
+calibrating the rest.  On the former shipped ``e2depth_sim_small`` model over 59
 simulated windows (eager, median relative depth difference to fp32) static
 scales everywhere gave 1.29 %; the gates alone static cost 0.4-0.5 % each and
 the last decoder 0.4 %; this mix gives 0.71 % at the same speed.

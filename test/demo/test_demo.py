@@ -34,7 +34,8 @@ def test_demo_with_random_weights_says_so_and_writes_outputs(tmp_path: Path, cap
 def test_demo_uses_the_shipped_model(tmp_path: Path, capsys) -> None:
     assert _run(tmp_path) == 0
     out = capsys.readouterr().out
-    assert "RANDOM WEIGHTS" not in out and "e2depth_sim_small.pt" in out
+    assert "RANDOM WEIGHTS" not in out and find_shipped_model().name in out
+    assert "canonical camera" in out or "canonical transform" in out  # the shipped model records its camera
 
 
 def test_demo_bad_checkpoint_is_one_line_error(tmp_path: Path, capsys) -> None:
