@@ -129,3 +129,7 @@ def test_replay_reads_the_focal_length_from_the_bags_camera_info(tmp_path, camer
                            capture_output=True, text=True, timeout=120)  # fmt: skip
     cam = json.loads((tmp_path / "f.json").read_text())["camera"]
     assert given.returncode == 0 and cam["input_focal_source"] == "--focal-px" and cam["scale"] == pytest.approx(0.25)
+    fixed = subprocess.run([*cmd, "--sync", "fixed", "--output", str(tmp_path / "x.json")],
+                           capture_output=True, text=True, timeout=120)  # fmt: skip
+    doc = json.loads((tmp_path / "x.json").read_text())
+    assert fixed.returncode == 0 and doc["sync"] == "fixed" and doc["camera"]["applied"] and doc["frames_scored"] > 0
