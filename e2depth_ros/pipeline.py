@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from e2depth_ros.camera import CameraSetup, CanonicalCamera
+from e2depth_ros.camera import CameraSetup, CanonicalCamera, voxel_builder
 from e2depth_ros.errors import ConfigError, DecodeError
 from e2depth_ros.events.voxel_grid import VoxelGridBuilder
 from e2depth_ros.events.windowing import DEFAULT_MAX_GAP_NS, FixedDurationWindower
@@ -236,11 +236,6 @@ class DepthPipeline:
         with self._lock:
             self._camera_setup = self._camera_setup.with_input(focal_px, source)
 
-    @property
-    def camera_setup(self) -> CameraSetup:
-        with self._lock:
-            return self._camera_setup
-
     def camera_description(self) -> dict:
         """``CameraSetup.describe`` for the last sensor size seen (diagnostics, replay JSON)."""
         with self._lock:
@@ -309,7 +304,7 @@ class DepthPipeline:
                 else:
                     reason = (RESET_CAMERA, setup.status())
             self._camera = setup.for_sensor(width, height)
-            self._builder = _grid_builder(self._num_bins, width, height, self._camera)
+            self._builder = voxel_builder(self._num_bins, width, height, self._camera)
             self._grid_key = key
             log.info("%s (sensor %dx%d)", setup.status(), width, height)
         did_reset = reason is not None and self._stepped
@@ -352,13 +347,6 @@ class DepthPipeline:
         if self._decoder is not None:
             snap.seq_gaps = self._decoder.seq_gaps
         return snap
-
-
-def _grid_builder(num_bins: int, width: int, height: int, camera: CanonicalCamera | None) -> VoxelGridBuilder:
-    """The voxel builder of the sensor's grid, or of the canonical camera's."""
-    if camera is None:
-        return VoxelGridBuilder(num_bins, width, height, normalize=True)
-    return VoxelGridBuilder(num_bins, camera.network_width, camera.network_height, normalize=True, pixel_map=camera)
 
 
 def _event_mask(events: EventBatch, width: int, height: int) -> np.ndarray:

@@ -9,7 +9,7 @@ the sensor (the canonical-camera transform of Metric3D, ICCV 2023).
 known); :class:`ModelCamera` is what a checkpoint records about its training camera.
 """
 
-from e2depth_ros.camera.canonical import SPLAT_MODES, CanonicalCamera
+from e2depth_ros.camera.canonical import SPLAT_MODES, CanonicalCamera, voxel_builder
 from e2depth_ros.camera.intrinsics import (
     CAMERA_MODES,
     OFFICIAL_CAMERA,
@@ -28,4 +28,5 @@ __all__ = [
     "ModelCamera",
     "focal_from_camera_matrix",
     "resample_nan_aware",
+    "voxel_builder",
 ]

@@ -33,8 +33,9 @@ import numpy as np
 
 from e2depth_ros.camera.resample import resample_nan_aware
 from e2depth_ros.errors import ConfigError
+from e2depth_ros.events.voxel_grid import VoxelGridBuilder, sensor_coordinates
 
-__all__ = ["SPLAT_MODES", "CanonicalCamera"]
+__all__ = ["SPLAT_MODES", "CanonicalCamera", "voxel_builder"]
 
 SPLAT_MODES = ("area", "nearest", "bilinear")
 
@@ -74,15 +75,7 @@ class CanonicalCamera:
         ``inside`` (N,) bool marks events within the sensor (None: all are); the caller
         drops and counts the others, as without the transform.  Weights of one event sum to 1.
         """
-        x, y = np.asarray(x), np.asarray(y)
-        w, h = self.sensor_width, self.sensor_height
-        if x.dtype.kind == "u" and y.dtype.kind == "u":
-            inside = (x < w) & (y < h)
-        else:
-            xi, yi = x.astype(np.intp), y.astype(np.intp)
-            inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
-            x, y = xi, yi
-        inside_or_none = None if inside.all() else inside
+        x, y, inside_or_none = sensor_coordinates(x, y, self.sensor_width, self.sensor_height)
         nw, nh = self.network_width, self.network_height
         if self.splat == "nearest":
             cx = np.minimum(((x + 0.5) * self.scale).astype(np.intp), nw - 1)
@@ -135,3 +128,10 @@ class CanonicalCamera:
         if tuple(np.shape(array)[-2:]) != shape:
             msg = f"expected a (..., {shape[0]}, {shape[1]}) map, got {np.shape(array)}"
             raise ConfigError(msg)
+
+
+def voxel_builder(num_bins: int, width: int, height: int, camera: CanonicalCamera | None) -> VoxelGridBuilder:
+    """Normalising voxel builder for a ``width`` x ``height`` sensor: its own grid, or ``camera``'s network grid."""
+    if camera is None:
+        return VoxelGridBuilder(num_bins, width, height, normalize=True)
+    return VoxelGridBuilder(num_bins, camera.network_width, camera.network_height, normalize=True, pixel_map=camera)

@@ -25,7 +25,7 @@ import numpy as np
 from e2depth_ros.errors import ConfigError
 from e2depth_ros.types import Window
 
-__all__ = ["PixelMap", "VoxelGridBuilder", "events_to_voxel_grid", "normalize_voxel_grid"]
+__all__ = ["PixelMap", "VoxelGridBuilder", "events_to_voxel_grid", "normalize_voxel_grid", "sensor_coordinates"]
 
 TimeNorm = Literal["events", "window"]
 #: below ``cells / SMALL_INPUT_RATIO`` events one flat bincount beats per-bin runs
@@ -62,11 +62,13 @@ def _signs(p: np.ndarray) -> np.ndarray:
     return np.where(p > 0, 1.0, -1.0)
 
 
-def _pixel_index(x: np.ndarray, y: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray | None]:
-    """Flat ``x + W y`` (intp, x and y truncated toward zero) and the in-bounds mask (None if all are).
+def sensor_coordinates(
+    x: np.ndarray, y: np.ndarray, width: int, height: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """``(x, y, inside)``: coordinates truncated toward zero and the in-bounds mask (None if all are).
 
     Unsigned integer coordinates (the decoders' u16) are range-checked in
-    their own dtype and widened once; other dtypes are truncated first.
+    their own dtype and kept as they are; other dtypes are truncated to intp first.
     """
     x, y = np.asarray(x), np.asarray(y)
     if x.dtype.kind != "u" or y.dtype.kind != "u":
@@ -75,10 +77,16 @@ def _pixel_index(x: np.ndarray, y: np.ndarray, width: int, height: int) -> tuple
         inside = (x >= 0) & (x < width) & (y >= 0) & (y < height)
     else:
         inside = (x < width) & (y < height)
+    return x, y, (None if inside.all() else inside)
+
+
+def _pixel_index(x: np.ndarray, y: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """Flat ``x + W y`` (intp) and the in-bounds mask (None if all are), see :func:`sensor_coordinates`."""
+    x, y, inside = sensor_coordinates(x, y, width, height)
     pix = y.astype(np.intp)
     pix *= width
     pix += x
-    return pix, (None if inside.all() else inside)
+    return pix, inside
 
 
 def events_to_voxel_grid(

@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F  # noqa: N812 - the usual torch alias
 
-from e2depth_ros.camera import CameraSetup, CanonicalCamera
+from e2depth_ros.camera import CameraSetup, CanonicalCamera, voxel_builder
 from e2depth_ros.depth_encoding import DepthEncoding
 from e2depth_ros.errors import BagError, ConfigError
 from e2depth_ros.evaluation.frame_windows import FrameWindows
@@ -78,15 +78,8 @@ def voxelize_frames(
     shared with ``replay --sync frames``) and ``VoxelGridBuilder`` so that training sees
     exactly the grids that replay computes.  A frame without events gets an all-zero grid.
     """
-    from e2depth_ros.events.voxel_grid import VoxelGridBuilder
-
     clock = FrameWindows(stamps_ns)
-    if camera is None:
-        builder = VoxelGridBuilder(num_bins, events.width, events.height, normalize=True)
-    else:
-        builder = VoxelGridBuilder(
-            num_bins, camera.network_width, camera.network_height, normalize=True, pixel_map=camera
-        )
+    builder = voxel_builder(num_bins, events.width, events.height, camera)
     grids = np.zeros((clock.stamps.size, num_bins, builder.height, builder.width), np.float32)
     index = {int(s): i for i, s in enumerate(clock.stamps)}
     for window in clock.push(events) + clock.flush():
