@@ -26,6 +26,19 @@ datasets:
     lighting: random
     camera_height: [1.0, 2.4]
     variety: true
+  # more DAVIS346-geometry scenes (added after the first model: 16 training sequences were too few to
+  # separate model from data limits); generate it alone into existing data with
+  # `e2depth simulate --config params/sim_dataset.yaml --out data/sim_v2 --datasets davis346_b`
+  davis346_b:
+    seed: 2029
+    sequences: 12
+    seconds: 8
+    width: 346
+    height: 260
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: true
   # held-out test sequences at the DAVIS346 geometry, one per lighting condition, as mcap bags for
   # `e2depth replay` (each is a one-sequence dataset: its single sequence sits in train/)
   test346_day:

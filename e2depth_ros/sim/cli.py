@@ -25,7 +25,7 @@ from e2depth_ros.sim.generate import SequenceSpec, simulate_sequence
 from e2depth_ros.sim.scene import LAYOUTS, LIGHTING, SceneConfig, camera_from_hfov
 from e2depth_ros.sim.shards import SPLITS, write_sequence
 
-__all__ = ["ProgressBar", "assign_splits", "build_parser", "main"]
+__all__ = ["ProgressBar", "assign_splits", "build_parser", "main", "recipe_argvs", "select_datasets"]
 
 log = logging.getLogger(__name__)
 
@@ -76,6 +76,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, help="output dataset directory (must be empty or absent)")
     p.add_argument(
         "--config", type=Path, help="YAML recipe: {seed: N, datasets: {name: {option: value, ...}}} -> OUT/<name>/"
+    )
+    p.add_argument(
+        "--datasets",
+        nargs="+",
+        metavar="NAME",
+        help="with --config: generate only these datasets of the recipe (e.g. to add one to existing data)",
     )
     p.add_argument("--sequences", type=int, default=None, help="sequence count (default 10; 3 with --fixture)")
     p.add_argument("--seconds", type=float, default=None, help="seconds per sequence (default 10; 1 with --fixture)")
@@ -277,6 +283,17 @@ def recipe_argvs(path: Path, out: Path, extra: list[str]) -> dict[str, list[str]
     return argvs
 
 
+def select_datasets(argvs: dict[str, list[str]], names: list[str] | None) -> dict[str, list[str]]:
+    """The recipe entries named by ``--datasets`` (all when None); an unknown name is an error, not a no-op."""
+    if names is None:
+        return argvs
+    unknown = [n for n in names if n not in argvs]
+    if unknown:
+        msg = f"--datasets: {', '.join(unknown)} not in the recipe (it has {', '.join(argvs)})"
+        raise E2DepthError(msg)
+    return {n: argvs[n] for n in argvs if n in names}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``e2depth simulate``; returns the exit status."""
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -287,10 +304,13 @@ def main(argv: list[str] | None = None) -> int:
             extra = [a for a in ("--quiet",) if getattr(args, a[2:])]
             if args.workers is not None:
                 extra += ["--workers", str(args.workers)]
-            for name, sub in recipe_argvs(args.config, args.out, extra).items():
+            for name, sub in select_datasets(recipe_argvs(args.config, args.out, extra), args.datasets).items():
                 log.warning("simulate recipe %s: dataset %s", args.config, name)
                 run(build_parser().parse_args(sub))
             return 0
+        if args.datasets is not None:
+            msg = "--datasets selects entries of a --config recipe"
+            raise E2DepthError(msg)
         run(args)
     except (E2DepthError, ValueError) as exc:
         print(f"e2depth simulate: {exc}", file=sys.stderr)
