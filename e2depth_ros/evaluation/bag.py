@@ -2,7 +2,9 @@
 
 Works on ROS 2 bags (``rosbags-convert`` output: mcap or sqlite3, a directory or a
 single ``.mcap`` file) and on unconverted ROS 1 ``.bag`` files, through
-``rosbags.highlevel.AnyReader``.  Event messages are handed out as raw bytes for our
+``rosbags.highlevel.AnyReader``; an mcap cut off by a killed recorder is read up to
+its last complete message (:mod:`~e2depth_ros.evaluation.bag_recovery`, one warning).
+Event messages are handed out as raw bytes for our
 own decoders (never deserialised per event by rosbags); only the depth images are
 deserialised here.  Every failure of the bag library becomes a one-line
 :class:`~e2depth_ros.errors.BagError` naming the file.
@@ -101,21 +103,19 @@ class GroundTruthBag:
         events_topic: str = DEFAULT_EVENTS_TOPIC,
         depth_topic: str | None = DEFAULT_DEPTH_TOPIC,
     ) -> None:
-        from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
+
+        from e2depth_ros.evaluation.bag_recovery import open_reader
 
         self.path = Path(path)
         self.events_topic = events_topic
         self.depth_topic = depth_topic
+        self._open = False
         if not self.path.exists():
             msg = f"bag {str(self.path)!r} does not exist"
             raise BagError(msg)
-        try:
-            self._reader = AnyReader([self.path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
-            self._reader.open()
-        except Exception as err:  # rosbags raises many types for corrupt files
-            msg = f"cannot open bag {str(self.path)!r}: {type(err).__name__}: {err}"
-            raise BagError(msg) from err
+        self._reader = open_reader(self.path, default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+        self._open = True
         topics = {c.topic: c.msgtype for c in self._reader.connections}
         self._events = self._connections(events_topic, topics)
         msgtype = self._events[0].msgtype
@@ -147,7 +147,8 @@ class GroundTruthBag:
         self.close()
 
     def close(self) -> None:
-        if self._reader.stack is not None:
+        if self._open:
+            self._open = False
             self._reader.close()
 
     @property
@@ -166,6 +167,8 @@ class GroundTruthBag:
         return DepthImage(stamp, depth)
 
     def _messages(self, connections: list) -> Iterator[tuple[object, int, bytes]]:
+        if not connections:  # rosbags reads an empty connection list as "every message"
+            return
         try:
             yield from self._reader.messages(connections=connections)
         except BagError:
@@ -198,7 +201,7 @@ class GroundTruthBag:
         from e2depth_ros.errors import ConfigError
 
         conns = [c for c in self._reader.connections if c.topic == topic and c.msgtype in _CAMERA_INFO_TYPES]
-        if not conns:  # (an empty connection list would make the reader yield every message)
+        if not conns:
             return None
         for conn, _, raw in self._messages(conns[:1]):
             try:

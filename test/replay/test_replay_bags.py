@@ -129,13 +129,15 @@ def test_missing_and_garbage_bags(tmp_path: Path) -> None:
         list(bag.stream())
 
 
-def test_truncated_bag_raises_bag_error(tiny_bag, tmp_path: Path) -> None:
+def test_truncated_bag_is_read_up_to_its_last_complete_message(tiny_bag, tmp_path: Path) -> None:
+    """A killed writer's file (no summary, no footer) is recovered, not refused (test_bag_recovery.py: exactness)."""
     mcap = next(tiny_bag[0].glob("*.mcap"))
     cut = tmp_path / "cut.mcap"
     data = mcap.read_bytes()
     cut.write_bytes(data[: len(data) // 2])
-    with pytest.raises(BagError, match=r"cut\.mcap"), GroundTruthBag(cut) as bag:
-        list(bag.stream())
+    with GroundTruthBag(cut) as bag:
+        items = list(bag.stream())
+    assert 0 < len(items) < 9 and all(isinstance(i, EventMessage | DepthImage) for i in items)
 
 
 def test_image_conversion_step_padding_endianness_and_16uc1() -> None:
@@ -223,12 +225,11 @@ def test_replay_cli_writes_json_and_fails_cleanly(tiny_bag, tiny_checkpoint, tmp
     bad.write_bytes(b"not a checkpoint")
     assert main([str(tiny_bag[0]), "--checkpoint", str(bad)]) == 1
     assert "bad.pt" in capsys.readouterr().err
-    data = next(tiny_bag[0].glob("*.mcap")).read_bytes()
-    cut = tmp_path / "cut.mcap"
-    cut.write_bytes(data[: len(data) * 2 // 3])
-    assert main([str(cut), "--checkpoint", str(tiny_checkpoint)]) == 1
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)))
+    assert main([str(junk), "--checkpoint", str(tiny_checkpoint)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1].startswith("e2depth replay: error:") and "cut.mcap" in err[-1]
+    assert err[-1].startswith("e2depth replay: error:") and "junk.mcap" in err[-1]
 
 
 def test_malformed_event_message_is_counted_and_skipped(tmp_path: Path, tiny_checkpoint) -> None:
