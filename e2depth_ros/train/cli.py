@@ -7,6 +7,10 @@ Examples::
         --crop 112 --base-channels 16 --si-lambda 0.5
     e2depth train --data outdoor_day2.mcap --val-data outdoor_day1.mcap --out runs/mvsec \\
         --init E2DEPTH_si_grad_loss_mixed.pth.tar --device cuda --seq-len 40 --batch 20
+
+Several processes (DistributedDataParallel; --batch is per process)::
+
+    torchrun --nproc_per_node 2 -m e2depth_ros.train --data data/sim --out runs/ddp --batch 2 ...
 """
 
 from __future__ import annotations
@@ -15,7 +19,9 @@ import argparse
 import hashlib
 import json
 import logging
+import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -26,13 +32,17 @@ from e2depth_ros.camera.cli import add_camera_arguments
 from e2depth_ros.errors import ConfigError, E2DepthError
 from e2depth_ros.evaluation.bag import DEFAULT_DEPTH_TOPIC, DEFAULT_EVENTS_TOPIC, GroundTruthBag
 from e2depth_ros.evaluation.runtime import torch_threads
+from e2depth_ros.train.amp import AMP_CHOICES
 from e2depth_ros.train.data import (
     ClipDataset,
     FrameSequence,
+    InMemory,
+    SequenceSource,
     load_bag_sequence,
     load_shard_sequences,
     shard_focal_px,
 )
+from e2depth_ros.train.progress import PROGRESS_CHOICES, resolve_progress
 from e2depth_ros.train.trainer import TrainConfig, Trainer
 
 __all__ = ["build_parser", "is_bag", "load_sources", "main"]
@@ -61,6 +71,19 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="validation roots (val/ split) or bags; default: the val/ split of the --data roots",
     )
+    data.add_argument(
+        "--cache-dir",
+        default="auto",
+        help="voxel cache: 'auto' (a .e2depth_cache folder next to each data path, else ~/.cache), "
+        "'off' (build every sequence in memory, as before the cache), or a directory",
+    )
+    data.add_argument(
+        "--cache-verify",
+        choices=("size", "full"),
+        default="size",
+        help="check cache entries by manifest, sizes and headers (size) or also every byte's sha256 (full)",
+    )
+    data.add_argument("--workers", type=int, default=0, help="DataLoader worker processes per rank (0 = in-process)")
     data.add_argument("--events-topic", default=DEFAULT_EVENTS_TOPIC, help="events topic in bags")
     data.add_argument("--depth-topic", default=DEFAULT_DEPTH_TOPIC, help="depth topic in bags")
     data.add_argument("--seq-len", type=int, default=8, help="unrolled frames per clip (official: 40)")
@@ -92,7 +115,16 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("--grad-reduction", choices=("sum", "mean"), default="sum")
     opt.add_argument("--tbptt", type=int, default=0, help="truncate BPTT every k steps (0 = full, official)")
     opt.add_argument("--clip-grad-norm", type=float, default=0.0, help="clip the gradient norm (0 = off)")
-    opt.add_argument("--device", default="cpu", help="cpu or cuda[:N]")
+    opt.add_argument("--device", default="cpu", help="cpu or cuda[:N] (under torchrun: cuda, one GPU per rank)")
+    opt.add_argument(
+        "--amp",
+        choices=AMP_CHOICES,
+        default="off",
+        help="mixed precision: off (fp32), bf16, fp16 (CUDA, with a grad scaler), auto (by device and CPU features)",
+    )
+    opt.add_argument(
+        "--dist-timeout", type=float, default=3600.0, help="seconds ranks wait at a barrier for rank 0 (torchrun)"
+    )
     opt.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
     opt.add_argument("--seed", type=int, default=0)
     run = p.add_argument_group("schedule")
@@ -100,7 +132,16 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--log-every", type=int, default=10)
     run.add_argument("--val-every", type=int, default=0, help="validate every N steps (0 = at the end only)")
     run.add_argument("--val-frames", type=int, default=0, help="frames per validation sequence (0 = all)")
-    run.add_argument("--save-every", type=int, default=0, help="also write checkpoint-stepNNNNNN.pt every N steps")
+    run.add_argument(
+        "--save-every",
+        type=int,
+        default=0,
+        help="write checkpoint-stepNNNNNN.pt and refresh last.pt every N steps (a killed run loses at most N)",
+    )
+    run.add_argument(
+        "--progress", choices=PROGRESS_CHOICES, default="auto", help="progress bar (terminal) or plain log lines"
+    )
+    run.add_argument("--tensorboard", action="store_true", help="also write TensorBoard event files to OUT/tensorboard")
     return p
 
 
@@ -118,13 +159,19 @@ def load_sources(
     depth_topic: str,
     camera: CameraSetup | None = None,
     camera_info_topic: str = "/davis/left/camera_info",
+    source_for: Callable[[Path], SequenceSource] | None = None,
 ) -> list[FrameSequence]:
-    """Sequences of every path: the ``split`` of simulator roots, whole bags (through ``camera``)."""
+    """Sequences of every path: the ``split`` of simulator roots, whole bags (through ``camera``).
+
+    ``source_for(path)`` gives where the path's sequences are kept (a ``VoxelCache``);
+    default: built in memory.
+    """
     out: list[FrameSequence] = []
     for path in paths:
         if not path.exists():
             msg = f"training data {str(path)!r} does not exist"
             raise ConfigError(msg)
+        source = source_for(path) if source_for is not None else InMemory()
         if is_bag(path):
             out.append(
                 load_bag_sequence(
@@ -134,11 +181,42 @@ def load_sources(
                     num_bins=num_bins,
                     camera=camera,
                     camera_info_topic=camera_info_topic,
+                    source=source,
                 )
             )
         else:
-            out.extend(load_shard_sequences(path, split, num_bins=num_bins, camera=camera))
+            out.extend(load_shard_sequences(path, split, num_bins=num_bins, camera=camera, source=source))
     return out
+
+
+def cache_sources(choice: str, verify: str) -> Callable[[Path], SequenceSource]:
+    """``source_for`` of :func:`load_sources` for ``--cache-dir``: one ``VoxelCache`` per cache folder."""
+    from e2depth_ros.train.cache import VoxelCache, default_cache_root
+
+    if choice == "off":
+        return lambda path: InMemory()
+    caches: dict[Path, VoxelCache] = {}
+
+    def fallback() -> Path:
+        return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "e2depth_ros" / "voxels"
+
+    def source_for(path: Path) -> SequenceSource:
+        root = Path(choice) if choice != "auto" else default_cache_root(path)
+        if choice == "auto":
+            try:
+                root.mkdir(parents=True, exist_ok=True)
+                probe = root / f".write-probe-{os.getpid()}"
+                probe.touch()
+                probe.unlink()
+            except OSError:
+                log.warning("cannot write a voxel cache next to %s: using %s", path, fallback())
+                root = fallback()
+        if root not in caches:
+            caches[root] = VoxelCache(root, verify=verify)
+        return caches[root]
+
+    source_for.caches = caches  # type: ignore[attr-defined]  # for the summary log line
+    return source_for
 
 
 def source_focals(paths: list[Path], split: str, *, camera_info_topic: str) -> list[float | None]:
@@ -198,7 +276,46 @@ def _build_model(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace, argv: list[str]) -> dict:
-    """Build everything from parsed arguments and train; returns the trainer's summary."""
+    """Join the torchrun group if any, build everything from parsed arguments and train.
+
+    Returns the trainer's summary (its ``validation`` is rank 0's; None on other ranks).
+    """
+    from e2depth_ros.train.distributed import init_distributed
+
+    ctx = init_distributed(args.device, timeout_s=args.dist_timeout)
+    if not ctx.is_main:  # one set of log lines per run: the other ranks say only what goes wrong
+        logging.getLogger().setLevel(logging.WARNING)
+    try:
+        return _train(args, argv, ctx)
+    finally:
+        ctx.shutdown()
+
+
+def _load_data(args: argparse.Namespace, setup: CameraSetup, ctx) -> tuple[list[FrameSequence], list[FrameSequence]]:
+    """Train and val sequences; rank 0 builds missing cache entries first, the others then map them."""
+    source_for = cache_sources(args.cache_dir, args.cache_verify)
+    topics = {"events_topic": args.events_topic, "depth_topic": args.depth_topic}
+    topics.update(camera=setup, camera_info_topic=args.camera_info_topic, source_for=source_for)
+    if not ctx.is_main:
+        ctx.barrier()
+    train_seqs = load_sources(args.data, "train", num_bins=args.num_bins, **topics)
+    val_seqs: list[FrameSequence] = []
+    if ctx.is_main:  # only rank 0 validates
+        if args.val_data is None:
+            roots = [p for p in args.data if not is_bag(p) and (p / "val").is_dir()]
+            val_seqs = load_sources(roots, "val", num_bins=args.num_bins, **topics)
+        else:
+            val_seqs = load_sources(args.val_data, "val", num_bins=args.num_bins, **topics)
+        ctx.barrier()
+    for root, cache in getattr(source_for, "caches", {}).items():
+        counts: dict[str, int] = {}
+        for _, what in cache.events:
+            counts[what.split(" ")[0]] = counts.get(what.split(" ")[0], 0) + 1
+        log.info("voxel cache %s: %s", root, ", ".join(f"{n} {k}" for k, n in sorted(counts.items())) or "unused")
+    return train_seqs, val_seqs
+
+
+def _train(args: argparse.Namespace, argv: list[str], ctx) -> dict:
     torch.manual_seed(args.seed)
     model, encoding, origin, checkpoint_camera = _build_model(args)
     model_camera = training_camera(args, checkpoint_camera)
@@ -210,14 +327,7 @@ def run(args: argparse.Namespace, argv: list[str]) -> dict:
         splat=args.splat,
     )
     log.info("training camera: %s", model_camera)
-    topics = {"events_topic": args.events_topic, "depth_topic": args.depth_topic}
-    topics.update(camera=setup, camera_info_topic=args.camera_info_topic)
-    train_seqs = load_sources(args.data, "train", num_bins=args.num_bins, **topics)
-    if args.val_data is None:
-        roots = [p for p in args.data if not is_bag(p) and (p / "val").is_dir()]
-        val_seqs = load_sources(roots, "val", num_bins=args.num_bins, **topics)
-    else:
-        val_seqs = load_sources(args.val_data, "val", num_bins=args.num_bins, **topics)
+    train_seqs, val_seqs = _load_data(args, setup, ctx)
     if not train_seqs:
         msg = f"no training sequences found in {[str(p) for p in args.data]}"
         raise ConfigError(msg)
@@ -252,6 +362,8 @@ def run(args: argparse.Namespace, argv: list[str]) -> dict:
         save_every=args.save_every,
         seed=args.seed,
         device=args.device,
+        amp=args.amp,
+        workers=args.workers,
     )
     datasets = {}
     for p in args.data + (args.val_data or []):
@@ -272,19 +384,31 @@ def run(args: argparse.Namespace, argv: list[str]) -> dict:
         "init": origin,
         "command": ["e2depth", "train", *argv],
     }
+    provenance["data"]["world_size"] = ctx.world_size
     trainer = Trainer(
-        model, config, encoding=encoding, out_dir=args.out, provenance=provenance, camera=model_camera
+        model,
+        config,
+        encoding=encoding,
+        out_dir=args.out,
+        provenance=provenance,
+        camera=model_camera,
+        dist=ctx,
+        progress=resolve_progress(args.progress),
+        tensorboard=args.tensorboard,
     )
     if args.resume is not None and trainer.load_optimizer(args.resume):
         log.info("resumed optimiser state at step %d from %s", trainer.step, args.resume)
     log.info(
-        "training %s on %d clips of %d frames at %s px (%d train / %d val sequences)",
+        "training %s on %d clips of %d frames at %s px (%d train / %d val sequences), %d rank(s) x batch %d, amp %s",
         model.config,
         len(dataset),
         args.seq_len,
         dataset.output_size(),
         len(train_seqs),
         len(val_seqs),
+        ctx.world_size,
+        args.batch,
+        trainer.amp.mode,
     )
     return trainer.fit(dataset, val_sequences=val_seqs)
 
@@ -300,6 +424,8 @@ def main(argv: list[str] | None = None) -> int:
     except (E2DepthError, FloatingPointError) as err:
         print(f"e2depth train: error: {err}", file=sys.stderr)
         return 1
+    if os.environ.get("RANK", "0") != "0":
+        return 0
     val = summary.get("validation")
     line = f"trained {summary['steps']} steps; checkpoint {args.out / 'last.pt'}"
     if val:

@@ -18,9 +18,10 @@ depth), so simulator data and bags of different focal lengths train one model.
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -44,6 +45,22 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
+#: ``allocate(name, shape, dtype)``: where a loader puts a big array (memory, or a cache file)
+Allocator = Callable[[str, tuple[int, ...], np.dtype], np.ndarray]
+
+
+def allocate_in_memory(name: str, shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
+    """The default :data:`Allocator`: a zeroed in-memory array."""
+    return np.zeros(shape, dtype)
+
+
+class SequenceStorage(Protocol):
+    """Backing files of a memory-mapped :class:`FrameSequence` (see :mod:`e2depth_ros.train.cache`)."""
+
+    def open(self) -> dict[str, np.ndarray]: ...
+
+    def release(self, frames: slice | None = None) -> None: ...
+
 
 @dataclass
 class FrameSequence:
@@ -55,6 +72,7 @@ class FrameSequence:
         depth_m: (F, H, W) float32 ground truth in metres, NaN = invalid.
         stamps_ns: (F,) int64 depth stamps (event time).
         meta: free-form description (simulator parameters, topics).
+        storage: the cache files when the arrays are memory-mapped (None: in memory).
     """
 
     name: str
@@ -62,17 +80,47 @@ class FrameSequence:
     depth_m: np.ndarray
     stamps_ns: np.ndarray
     meta: dict = field(default_factory=dict)
+    storage: SequenceStorage | None = field(default=None, repr=False, compare=False)
 
     def __len__(self) -> int:
         return int(self.stamps_ns.shape[0])
 
+    def release(self, frames: slice | None = None) -> None:
+        """Drop mapped pages of ``frames`` (all: None) from this process's resident set.
+
+        Pages of a read-only file mapping count in RSS until the process unmaps them,
+        so without this a worker's RSS would grow with every frame it ever read.
+        """
+        if self.storage is not None:
+            self.storage.release(frames)
+
+    def __getstate__(self) -> dict:
+        """Mapped sequences pickle as their file names (a spawned DataLoader worker maps them anew)."""
+        state = dict(self.__dict__)
+        if self.storage is not None:
+            state.update(voxels=None, depth_m=None, stamps_ns=None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if self.storage is not None:
+            arrays = self.storage.open()
+            self.voxels, self.depth_m, self.stamps_ns = arrays["voxels"], arrays["depth_m"], arrays["stamps_ns"]
+
 
 def voxelize_frames(
-    events: EventBatch, stamps_ns: np.ndarray, *, num_bins: int = 5, camera: CanonicalCamera | None = None
+    events: EventBatch,
+    stamps_ns: np.ndarray,
+    *,
+    num_bins: int = 5,
+    camera: CanonicalCamera | None = None,
+    allocate: Allocator = allocate_in_memory,
 ) -> np.ndarray:
     """(F, B, H, W) grids of the windows ``(stamps[i-1], stamps[i]]`` (the first one: one frame period).
 
     With ``camera`` the grids are the canonical camera's (network size), as in the pipeline.
+    ``allocate`` gives the output array (zeroed), e.g. a cache file, so that a long
+    recording's grids need not fit in memory.
 
     Uses the pipeline's own windowing (:class:`~e2depth_ros.evaluation.frame_windows.FrameWindows`,
     shared with ``replay --sync frames``) and ``VoxelGridBuilder`` so that training sees
@@ -80,7 +128,7 @@ def voxelize_frames(
     """
     clock = FrameWindows(stamps_ns)
     builder = voxel_builder(num_bins, events.width, events.height, camera)
-    grids = np.zeros((clock.stamps.size, num_bins, builder.height, builder.width), np.float32)
+    grids = allocate("voxels", (clock.stamps.size, num_bins, builder.height, builder.width), np.dtype(np.float32))
     index = {int(s): i for i, s in enumerate(clock.stamps)}
     for window in clock.push(events) + clock.flush():
         i = index.get(clock.frame_stamp(window))
@@ -98,11 +146,13 @@ def sequence_from_events(
     num_bins: int = 5,
     meta: dict | None = None,
     camera: CameraSetup | None = None,
+    allocate: Allocator = allocate_in_memory,
 ) -> FrameSequence:
     """Voxelise one recording and check that depth frames and events agree on geometry.
 
     ``camera`` (with the recording's input focal length set) maps it into the canonical
-    camera; ``meta["camera"]`` then records the transform.
+    camera; ``meta["camera"]`` then records the transform.  ``allocate`` places the grids
+    (see :func:`voxelize_frames`).
     """
     depth = np.asarray(depth_m, dtype=np.float32)
     stamps = np.asarray(stamps_ns, dtype=np.int64)
@@ -122,7 +172,7 @@ def sequence_from_events(
     if canonical is not None:
         with np.errstate(divide="ignore", invalid="ignore"):
             depth = np.exp(canonical.to_network(np.log(depth))).astype(np.float32)
-    voxels = voxelize_frames(events, stamps, num_bins=num_bins, camera=canonical)
+    voxels = voxelize_frames(events, stamps, num_bins=num_bins, camera=canonical, allocate=allocate)
     return FrameSequence(name, voxels, depth, stamps, meta)
 
 
@@ -133,24 +183,90 @@ def _with_focal(camera: CameraSetup | None, focal_px: float | None, source: str)
     return camera.with_input(focal_px, source)
 
 
+#: how frames get their events; part of every cache key (changing the rule must invalidate caches)
+WINDOW_RULE = "FrameWindows: (previous stamp, this stamp], first window one median period"
+
+
+def voxel_settings(num_bins: int, camera: CameraSetup | None, **extra: object) -> dict:
+    """Every setting that changes a sequence's arrays besides its source files (the cache key).
+
+    The recording's own input focal length is not included: it comes from the source
+    (meta.json, camera_info), whose bytes are hashed; an override set on ``camera`` is.
+    """
+    cam = None
+    if camera is not None:
+        cam = {
+            "mode": camera.mode,
+            "canonical_focal_px": camera.model.canonical_focal_px if camera.model else None,
+            "input_focal_px_override": camera.input_focal_px,
+            "splat": camera.splat,
+        }
+    return {"num_bins": num_bins, "normalize": True, "window_rule": WINDOW_RULE, "camera": cam, **extra}
+
+
+class SequenceSource(Protocol):
+    """Where built sequences live: :class:`InMemory` (build every time) or a ``VoxelCache``."""
+
+    def get(
+        self, name: str, files: list[Path], settings: dict, build: Callable[[Allocator], FrameSequence]
+    ) -> FrameSequence: ...
+
+
+class InMemory:
+    """Build each sequence in memory on every load (no cache; the behaviour before the cache existed)."""
+
+    def get(
+        self, name: str, files: list[Path], settings: dict, build: Callable[[Allocator], FrameSequence]
+    ) -> FrameSequence:
+        return build(allocate_in_memory)
+
+
+def shard_dirs(root: str | Path, split: str) -> list[Path]:
+    """Shard directories of one split (``<root>/<split>/seq_*`` with a meta.json), in name order,
+    as :func:`e2depth_ros.sim.shards.iter_sequences` visits them, without loading them."""
+    from e2depth_ros.sim.shards import META_FILE, SPLITS
+
+    if split not in SPLITS:
+        msg = f"split must be one of {SPLITS}, got {split!r}"
+        raise ConfigError(msg)
+    base = Path(root) / split
+    return sorted(p for p in base.iterdir() if (p / META_FILE).is_file()) if base.is_dir() else []
+
+
 def load_shard_sequences(
-    root: str | Path, split: str, *, num_bins: int = 5, camera: CameraSetup | None = None
+    root: str | Path,
+    split: str,
+    *,
+    num_bins: int = 5,
+    camera: CameraSetup | None = None,
+    source: SequenceSource | None = None,
 ) -> list[FrameSequence]:
     """All simulator shards of ``root/<split>/`` (``e2depth simulate --format shards``).
 
-    The input focal length of each shard is its ``meta.json`` ``fx``/``fy``.
+    The input focal length of each shard is its ``meta.json`` ``fx``/``fy``.  ``source``
+    (default :class:`InMemory`) may be a ``VoxelCache``: a shard is then loaded and
+    voxelised only when its cache entry is missing or stale.
     """
-    from e2depth_ros.sim.shards import iter_sequences
+    import json
 
+    from e2depth_ros.sim.shards import DEPTH_FILE, EVENTS_FILE, META_FILE, load_sequence
+
+    source = source or InMemory()
+    settings = voxel_settings(num_bins, camera)
     out = []
-    for seq in iter_sequences(Path(root), split):
-        name = str(seq.path)
-        setup = _with_focal(camera, shard_focal_px(seq.meta), "simulator meta.json")
-        out.append(
-            sequence_from_events(
-                name, seq.events, seq.depth_m, seq.stamps_ns, num_bins=num_bins, meta=seq.meta, camera=setup
-            )
-        )
+    for directory in shard_dirs(root, split):
+        meta = json.loads((directory / META_FILE).read_text())
+        setup = _with_focal(camera, shard_focal_px(meta), "simulator meta.json")
+
+        def build(allocate: Allocator, directory: Path = directory, setup: CameraSetup | None = setup) -> FrameSequence:
+            seq = load_sequence(directory)
+            return sequence_from_events(
+                str(directory), seq.events, seq.depth_m, seq.stamps_ns,
+                num_bins=num_bins, meta=seq.meta, camera=setup, allocate=allocate,
+            )  # fmt: skip
+
+        files = [directory / EVENTS_FILE, directory / DEPTH_FILE, directory / META_FILE]
+        out.append(source.get(str(directory), files, settings, build))
     log.info("loaded %d %s sequences from %s (%d frames)", len(out), split, root, sum(len(s) for s in out))
     return out
 
@@ -161,6 +277,11 @@ def shard_focal_px(meta: dict) -> float | None:
     return 0.5 * (float(fx) + float(fy)) if fx else None
 
 
+def bag_files(path: Path) -> list[Path]:
+    """The files whose bytes make a bag: the file itself, or every file of a rosbag2 directory."""
+    return sorted(p for p in path.iterdir() if p.is_file()) if path.is_dir() else [path]
+
+
 def load_bag_sequence(
     path: str | Path,
     *,
@@ -169,11 +290,33 @@ def load_bag_sequence(
     num_bins: int = 5,
     camera: CameraSetup | None = None,
     camera_info_topic: str = "/davis/left/camera_info",
+    source: SequenceSource | None = None,
 ) -> FrameSequence:
     """One bag (MVSEC layout) decoded with our decoders, voxelised at the depth stamps.
 
     The input focal length comes from ``camera_info_topic`` unless ``camera`` sets one.
+    With a ``VoxelCache`` as ``source`` the bag is read only when its entry is missing or stale.
     """
+    path = Path(path)
+    topics = {"events_topic": events_topic, "depth_topic": depth_topic, "camera_info_topic": camera_info_topic}
+    settings = voxel_settings(num_bins, camera, **topics)
+
+    def build(allocate: Allocator) -> FrameSequence:
+        return _read_bag(path, num_bins=num_bins, camera=camera, allocate=allocate, **topics)
+
+    return (source or InMemory()).get(str(path), bag_files(path), settings, build)
+
+
+def _read_bag(
+    path: Path,
+    *,
+    events_topic: str,
+    depth_topic: str,
+    num_bins: int,
+    camera: CameraSetup | None,
+    camera_info_topic: str,
+    allocate: Allocator,
+) -> FrameSequence:
     import msg_adapters
     from e2depth_ros.evaluation.bag import DepthImage, GroundTruthBag
 
@@ -197,7 +340,9 @@ def load_bag_sequence(
     depth = np.stack([f.depth_m for f in frames])
     stamps = np.asarray([f.stamp_ns for f in frames], np.int64)
     meta = {"bag": str(path), "events_topic": events_topic, "depth_topic": depth_topic}
-    return sequence_from_events(str(path), events, depth, stamps, num_bins=num_bins, meta=meta, camera=camera)
+    return sequence_from_events(
+        str(path), events, depth, stamps, num_bins=num_bins, meta=meta, camera=camera, allocate=allocate
+    )
 
 
 class ClipDataset(torch.utils.data.Dataset):
@@ -267,10 +412,16 @@ class ClipDataset(torch.utils.data.Dataset):
     def __len__(self) -> int:
         return len(self.index)
 
-    def __getitem__(self, item: int) -> dict[str, torch.Tensor]:
+    def __getitem__(self, item: int | tuple[int, int, int]) -> dict[str, torch.Tensor]:
+        """Clip ``item``; or ``(item, epoch, slot)`` from a :class:`~e2depth_ros.train.sampling.ClipSampler`,
+        whose augmentation is keyed by the slot in the epoch's order (the same for any number of ranks)."""
+        if isinstance(item, tuple):
+            item, epoch, slot = item
+            rng = np.random.default_rng((self.seed, epoch, slot, 1))
+        else:
+            rng = np.random.default_rng((self.seed, self.epoch, item))
         si, start = self.index[item]
         seq = self.sequences[si]
-        rng = np.random.default_rng((self.seed, self.epoch, item))
         h, w = seq.depth_m.shape[1:]
         ch, cw = (self.crop, self.crop) if self.crop is not None else (h, w)
         zoomed = False
@@ -285,8 +436,9 @@ class ClipDataset(torch.utils.data.Dataset):
             top, left, flip = (h - ch) // 2, (w - cw) // 2, False
         rows, cols = slice(top, top + ch), slice(left, left + cw)
         frames = slice(start, start + self.seq_len)
-        voxels = torch.from_numpy(np.ascontiguousarray(seq.voxels[frames, :, rows, cols]))
+        voxels = torch.from_numpy(np.array(seq.voxels[frames, :, rows, cols], dtype=np.float32))  # a copy
         target = torch.from_numpy(self.encoding.to_log(seq.depth_m[frames, rows, cols]).astype(np.float32))[:, None]
+        seq.release(frames)
         if flip:
             voxels, target = voxels.flip(-1), target.flip(-1)
         if self.scale != 1 or zoomed:
