@@ -15,6 +15,7 @@ __all__ = ["COMMANDS", "main"]
 #: subcommand -> ("module:function", one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "depth_node": ("e2depth_ros.node.depth_node:main", "the real-time ROS 2 depth node"),
+    "depth_lifecycle_node": ("e2depth_ros.node.depth_lifecycle_node:main", "depth_node as a managed lifecycle node"),
     "replay": ("e2depth_ros.replay.cli:main", "run a converted MVSEC mcap bag through the pipeline and score it"),
     "train": ("e2depth_ros.train.cli:main", "train the network on simulated shards or bags"),
     "simulate": ("e2depth_ros.sim.cli:main", "generate a DENSE-like synthetic event dataset"),

@@ -16,6 +16,8 @@ kept in ``<venv>/.e2depth_setup.json``, so a second run does nothing and takes s
 ``interfaces``    build ``msg_adapters/interfaces/*`` with cmake + ninja + rosidl into the
                   venv, unless they are importable from elsewhere (apt, a workspace)
 ``verify``        import everything and resolve the ament index from a clean environment
+``vendor``        test-only: the Jazzy launch / ros2cli tooling from ``../shared/vendor`` (``ros2 launch``,
+                  ``ros2 run``) and its ``composition_interfaces``; skipped when that folder is absent
 
 A failure prints ``setup failed at step <name>: <reason>`` and the log file, and exits 1.
 """
@@ -52,6 +54,23 @@ PTH_LINE = (
 )
 #: share/e2depth_ros entries linked to the source tree (editable: edits show up without re-running setup)
 SHARE_LINKS = ("package.xml", "params", "models", "launch")
+#: folders linked file by file (``_link_files``): ``ros2 launch`` does not look inside a linked folder
+SHARE_FILE_LINKS = ("launch",)
+#: test-only ROS 2 Jazzy tooling (unmodified upstream archives, see its README); users never need it
+VENDOR_DIR = REPO.parent / "shared" / "vendor"
+#: their PyPI dependencies (lark comes with the rosidl wheels); everything else is installed with --no-deps
+VENDOR_REQUIREMENTS = ("osrf-pycommon==2.0.2", "psutil==7.2.2")
+#: archive -> its Python package folders, in install order
+VENDOR_PYTHON = (
+    ("ros2-launch-jazzy.tar.gz", ("launch/launch", "launch/launch_xml", "launch/launch_yaml", "launch/launch_testing")),
+    ("ros2-launch_ros-jazzy.tar.gz",
+     ("launch_ros/launch_ros", "launch_ros/ros2launch", "launch_ros/launch_testing_ros")),
+    # ros2 topic / service / param / lifecycle / interface import rosidl_runtime_py, which has no PyPI wheel
+    ("ros2-ros2cli-jazzy.tar.gz", ("ros2cli/ros2cli", "ros2cli/ros2pkg", "ros2cli/ros2run", "ros2cli/ros2node")),
+)
+#: archive -> the interface package inside it, built like msg_adapters/interfaces/* (launch_ros imports it)
+VENDOR_INTERFACES = (("ros2-composition_interfaces-jazzy.tar.gz", "rcl_interfaces/composition_interfaces"),)
+WHEEL_FIXUPS = REPO / "msg_adapters" / "interfaces" / "pypi_wheel_fixups.cmake"
 
 
 def _load_setup_error() -> type[Exception]:
@@ -229,11 +248,27 @@ def step_ament_layout(ctx: Context) -> None:
     share = ctx.venv / "share" / PACKAGE
     share.mkdir(parents=True, exist_ok=True)
     for entry in SHARE_LINKS:
-        if (REPO / entry).exists():
+        if entry in SHARE_FILE_LINKS and (REPO / entry).is_dir():
+            _link_files(share / entry, REPO / entry)
+        elif (REPO / entry).exists():
             _link(share / entry, REPO / entry)
     purelib = Path(venv_eval(ctx, "ament-layout", "sysconfig.get_path('purelib')", what="locating site-packages",
                              setup_code="import sysconfig"))
     (purelib / PTH_NAME).write_text(PTH_LINE)
+
+
+def _link_files(folder: Path, source: Path) -> None:
+    """A real folder of links to ``source``'s entries, as colcon's --symlink-install makes: ``ros2 launch``
+    finds launch files with ``os.walk``, which does not enter a linked folder."""
+    if folder.is_symlink() or folder.is_file():
+        folder.unlink()
+    folder.mkdir(parents=True, exist_ok=True)
+    wanted = {p.name for p in source.iterdir()}
+    for stale in folder.iterdir():
+        if stale.is_symlink() and stale.name not in wanted:
+            stale.unlink()
+    for name in sorted(wanted):
+        _link(folder / name, source / name)
 
 
 def _link(path: Path, target: Path) -> None:
@@ -264,12 +299,16 @@ def find_compiler() -> str | None:
     return "no " + " and no ".join(missing) + " compiler on PATH" if missing else None
 
 
-def build_interface(ctx: Context, pkg: str) -> None:
-    """cmake + ninja + rosidl from the wheels; installs headers, libraries, Python modules into the venv."""
+def build_interface(ctx: Context, pkg: str, source: Path | None = None, step: str = "interfaces",
+                    cmake_args: Sequence[str] = ()) -> None:
+    """cmake + ninja + rosidl from the wheels; installs headers, libraries, Python modules into the venv.
+
+    ``source`` defaults to ``msg_adapters/interfaces/<pkg>``; ``cmake_args`` are added to the configure call.
+    """
     problem = find_compiler()
     if problem:
         raise SetupError(f"{problem}; building {pkg} needs one (on Debian: apt-get install g++)")
-    source = REPO / "msg_adapters" / "interfaces" / pkg
+    source = source or REPO / "msg_adapters" / "interfaces" / pkg
     build = ctx.build_dir / pkg
     shutil.rmtree(build, ignore_errors=True)
     env = child_env(ctx)
@@ -277,12 +316,12 @@ def build_interface(ctx: Context, pkg: str) -> None:
     env["AMENT_PREFIX_PATH"] = os.pathsep.join([str(ctx.venv), *prefix_path])
     env["PATH"] = os.pathsep.join([str(ctx.venv / "bin"), env.get("PATH", "")])
     cmake = ctx.venv / "bin" / "cmake"
-    run(ctx, "interfaces", [cmake, "-G", "Ninja", "-S", source, "-B", build,
-                            f"-DCMAKE_INSTALL_PREFIX={ctx.venv}", f"-DCMAKE_PREFIX_PATH={ctx.venv}",
-                            f"-DPython3_EXECUTABLE={ctx.python}", "-DBUILD_TESTING=OFF",
-                            "-DCMAKE_BUILD_TYPE=Release"], what=f"cmake configure of {pkg}", env=env)
-    run(ctx, "interfaces", [cmake, "--build", build], what=f"build of {pkg}", env=env)
-    run(ctx, "interfaces", [cmake, "--install", build], what=f"install of {pkg}", env=env)
+    run(ctx, step, [cmake, "-G", "Ninja", "-S", source, "-B", build,
+                    f"-DCMAKE_INSTALL_PREFIX={ctx.venv}", f"-DCMAKE_PREFIX_PATH={ctx.venv}",
+                    f"-DPython3_EXECUTABLE={ctx.python}", "-DBUILD_TESTING=OFF",
+                    "-DCMAKE_BUILD_TYPE=Release", *cmake_args], what=f"cmake configure of {pkg}", env=env)
+    run(ctx, step, [cmake, "--build", build], what=f"build of {pkg}", env=env)
+    run(ctx, step, [cmake, "--install", build], what=f"install of {pkg}", env=env)
     print(f"    {pkg}: built and installed into {ctx.venv}")
 
 
@@ -313,6 +352,57 @@ def step_verify(ctx: Context) -> None:
     print(f"    note: e2depth_ros resolves to {prefix}, which your AMENT_PREFIX_PATH puts before {ctx.venv}")
 
 
+def _vendor_archives() -> list[Path]:
+    return [VENDOR_DIR / name for name, _ in (*VENDOR_PYTHON, *VENDOR_INTERFACES)]
+
+
+def _vendor_inputs(ctx: Context) -> list[str | Path]:
+    """The archives when ``../shared/vendor`` is there, else a marker (the step then only says it skips)."""
+    return [*VENDOR_REQUIREMENTS, *_vendor_archives()] if VENDOR_DIR.is_dir() else ["vendor absent"]
+
+
+def _extract(archive: Path, dest: Path) -> Path:
+    import tarfile
+
+    shutil.rmtree(dest, ignore_errors=True)
+    dest.mkdir(parents=True)
+    try:
+        with tarfile.open(archive) as tar:
+            tar.extractall(dest, filter="data")
+    except (OSError, tarfile.TarError) as err:
+        raise SetupError(f"cannot unpack {archive}: {err}") from err
+    return dest
+
+
+def step_vendor(ctx: Context) -> None:
+    """Install the vendored Jazzy tooling so tests can run ``ros2 launch`` / ``ros2 run`` as a user would."""
+    if not VENDOR_DIR.is_dir():
+        print(f"    vendor: {VENDOR_DIR} not found, skipping the test-only ROS 2 tooling (its tests will skip)")
+        return
+    missing = [str(a) for a in _vendor_archives() if not a.is_file()]
+    if missing:
+        raise SetupError(f"vendored archives missing: {', '.join(missing)}")
+    pip(ctx, "vendor", *VENDOR_REQUIREMENTS)
+    src = ctx.build_dir / "vendor"
+    folders = []
+    for name, packages in VENDOR_PYTHON:
+        root = _extract(VENDOR_DIR / name, src / name.removesuffix(".tar.gz"))
+        folders += [str(root / p) for p in packages]
+    # --no-deps: their setup.py names ament_index_python, which the wheels provide under another name
+    pip(ctx, "vendor", "--no-deps", "--no-build-isolation", *folders)
+    # the upstream CMakeLists has no hook for the wheel fix-up: run it at the end of the top directory,
+    # after every find_package and before generation
+    hook = ctx.build_dir / "vendor" / "wheel_fixups_hook.cmake"
+    hook.write_text(f'cmake_language(DEFER CALL include "{WHEEL_FIXUPS.as_posix()}")\n')
+    for name, folder in VENDOR_INTERFACES:
+        root = _extract(VENDOR_DIR / name, src / name.removesuffix(".tar.gz"))
+        build_interface(ctx, Path(folder).name, root / folder, step="vendor",
+                        cmake_args=[f"-DCMAKE_PROJECT_INCLUDE={hook}"])
+    out = run(ctx, "vendor", [ctx.venv / "bin" / "ros2", "pkg", "prefix", PACKAGE], what="ros2 pkg prefix")
+    if Path(out.strip().splitlines()[-1]).resolve() != ctx.venv.resolve():
+        raise SetupError(f"ros2 pkg prefix {PACKAGE} gives {out.strip()}, not {ctx.venv}")
+
+
 def _tree(*patterns: str) -> list[Path]:
     """Files matching ``patterns``: their paths and contents feed a step's hash."""
     return sorted({p for pattern in patterns for p in REPO.glob(pattern) if p.is_file()})
@@ -331,10 +421,12 @@ STEPS: tuple[Step, ...] = (
     # the editable finder maps the top-level packages that exist at install time: a new one reinstalls
     Step("package", lambda ctx: [*_tree("setup.py", "setup.cfg", "pyproject.toml"), *_names("*/__init__.py")],
          step_package, after=("requirements",)),
-    Step("ament-layout", lambda ctx: [PTH_LINE, *_tree("resource/*"), *_names(*SHARE_LINKS)], step_ament_layout,
-         after=("package",)),
+    Step("ament-layout", lambda ctx: [PTH_LINE, *_tree("resource/*"), *_names(*SHARE_LINKS),
+                                      *_names(*(f"{e}/*" for e in SHARE_FILE_LINKS))],
+         step_ament_layout, after=("package",)),
     Step("interfaces", lambda ctx: _tree("msg_adapters/interfaces/**/*"), step_interfaces, after=("ros-wheels",)),
     Step("verify", lambda ctx: [], step_verify, after=("ament-layout", "interfaces")),
+    Step("vendor", _vendor_inputs, step_vendor, after=("ros-wheels",)),
 )
 
 

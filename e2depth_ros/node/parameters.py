@@ -1,10 +1,13 @@
 """Every parameter of ``depth_node`` in one table, declared with descriptions and ranges.
 
-:func:`read_config` declares them all on a node and returns a validated, frozen
-:class:`NodeConfig`; any bad value raises :class:`~e2depth_ros.errors.ConfigError`
-naming the parameter and the value, so startup stops with one clear line.
-All parameters except ``publish_color`` are read-only after startup: geometry,
-bins and model settings change what the recurrent state means.
+:func:`declare_parameters` declares them all on a node; :func:`read_config` returns a
+validated, frozen :class:`NodeConfig`; any bad value raises :class:`~e2depth_ros.errors.ConfigError`
+naming the parameter and the value, so startup (or a lifecycle ``configure``) stops with one clear line.
+All parameters except ``publish_color`` are read-only once the node runs: geometry,
+bins and model settings change what the recurrent state means.  The plain node declares
+them read-only; the lifecycle node declares them writable and refuses changes outside
+``unconfigured`` itself (:func:`runtime_change_error`), so that a system manager can
+re-configure it, e.g. with another checkpoint.
 """
 
 from __future__ import annotations
@@ -27,7 +30,18 @@ from e2depth_ros.node.qos import DEFAULT_EVENTS_DEPTH, RELIABILITY
 if TYPE_CHECKING:
     from rclpy.node import Node
 
-__all__ = ["DVS_EVENT_ARRAY", "EVENTS_TYPES", "EVENT_PACKET", "PARAMETERS", "NodeConfig", "ParamSpec", "read_config"]
+__all__ = [
+    "DVS_EVENT_ARRAY",
+    "EVENTS_TYPES",
+    "EVENT_PACKET",
+    "PARAMETERS",
+    "NodeConfig",
+    "ParamSpec",
+    "declare_parameters",
+    "read_config",
+    "read_value",
+    "runtime_change_error",
+]
 
 # Same strings as msg_adapters.DVS_EVENT_ARRAY / EVENT_PACKET; repeated here so that
 # parameter validation does not import the decoders.
@@ -50,14 +64,17 @@ class ParamSpec:
     high: float | None = None
     read_only: bool = True
 
-    def descriptor(self) -> ParameterDescriptor:
+    def descriptor(self, *, read_only: bool | None = None) -> ParameterDescriptor:
+        """``read_only`` overrides the table's flag (False: the caller enforces it, see the module docstring)."""
         constraints = []
         if self.choices:
             constraints.append("one of: " + ", ".join(self.choices))
         if self.low is not None:
             constraints.append(f"range [{self.low}, {self.high}]")
         desc = ParameterDescriptor(
-            description=self.description, additional_constraints="; ".join(constraints), read_only=self.read_only
+            description=self.description,
+            additional_constraints="; ".join(constraints),
+            read_only=self.read_only if read_only is None else read_only,
         )
         if isinstance(self.default, float):
             # Dynamic typing so that ``window_ms:=50`` (an integer on the command line) is accepted;
@@ -119,6 +136,9 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         high=1e5,
     ),
     ParamSpec("splat", "area", "sub-pixel placement of events in the canonical grid", choices=SPLAT_MODES),
+    ParamSpec("publish_points", True, "publish ~/points (PointCloud2) while subscribed; needs a camera_info source"),
+    ParamSpec("points_organized", True, "~/points keeps the image layout with NaN points; false drops invalid points"),
+    ParamSpec("points_intensity", False, "add an intensity field to ~/points: the pixel's event count in the window"),
     ParamSpec("stats_period_s", 5.0, "period of ~/stats, /diagnostics and the log line (s)", low=0.05, high=3600.0),
 )
 
@@ -156,6 +176,9 @@ class NodeConfig:
     focal_px: float
     canonical_focal_px: float
     splat: str
+    publish_points: bool
+    points_organized: bool
+    points_intensity: bool
     stats_period_s: float
 
     @property
@@ -191,9 +214,9 @@ def _coerce(spec: ParamSpec, value: object) -> bool | int | float | str:
     return value  # type: ignore[return-value]
 
 
-def _declare(node: Node, spec: ParamSpec) -> object:
+def _declare(node: Node, spec: ParamSpec, read_only: bool | None) -> None:
     try:
-        param = node.declare_parameter(spec.name, spec.default, spec.descriptor())
+        node.declare_parameter(spec.name, spec.default, spec.descriptor(read_only=read_only))
     except InvalidParameterTypeException as err:
         msg = f"parameter {spec.name} has the wrong type: {err.args[0]}"
         raise ConfigError(msg) from err
@@ -202,9 +225,11 @@ def _declare(node: Node, spec: ParamSpec) -> object:
         value = found.group(1) if found else "?"
         msg = f"parameter {spec.name} = {value} is outside [{spec.low}, {spec.high}]"
         raise ConfigError(msg) from err
-    if param.type_ == ParameterType.PARAMETER_NOT_SET:
-        return spec.default
-    return param.value
+
+
+def _value(node: Node, spec: ParamSpec) -> object:
+    param = node.get_parameter(spec.name)
+    return spec.default if param.type_ == ParameterType.PARAMETER_NOT_SET else param.value
 
 
 def _check_consistency(cfg: NodeConfig) -> None:
@@ -229,12 +254,40 @@ def _check_consistency(cfg: NodeConfig) -> None:
         raise ConfigError(msg)
 
 
+_SPECS = {spec.name: spec for spec in PARAMETERS}
+
+
+def declare_parameters(node: Node, *, read_only: bool | None = None) -> None:
+    """Declare every parameter of :data:`PARAMETERS` (``read_only=False``: all writable, see module docstring).
+
+    Raises ConfigError for an override of the wrong type or outside its range.
+    """
+    for spec in PARAMETERS:
+        if not node.has_parameter(spec.name):
+            _declare(node, spec, read_only)
+
+
+def read_value(node: Node, name: str) -> bool | int | float | str:
+    """One declared parameter's current value, checked as :func:`read_config` checks it."""
+    spec = _SPECS[name]
+    return _coerce(spec, _value(node, spec))
+
+
 def read_config(node: Node) -> NodeConfig:
-    """Declare every parameter of :data:`PARAMETERS` on ``node`` and validate the values."""
-    values = {spec.name: _coerce(spec, _declare(node, spec)) for spec in PARAMETERS}
+    """The validated values of every parameter (declaring them first where that has not happened)."""
+    declare_parameters(node)
+    values = {spec.name: _coerce(spec, _value(node, spec)) for spec in PARAMETERS}
     cfg = NodeConfig(**values)
     _check_consistency(cfg)
     return cfg
+
+
+def runtime_change_error(name: str, configured: bool) -> str | None:
+    """Why ``name`` may not change now (None: it may); ``configured``: the model is loaded."""
+    spec = _SPECS.get(name)
+    if spec is None or not spec.read_only or not configured:
+        return None
+    return f"parameter {name} can only change while the node is unconfigured (cleanup, set it, configure again)"
 
 
 assert {f.name for f in fields(NodeConfig)} == {s.name for s in PARAMETERS}, "NodeConfig and PARAMETERS disagree"

@@ -74,14 +74,24 @@ def stats_dict(
     last_stamp_ns: int | None,
     uptime_s: float,
     camera: dict | None = None,
+    lifecycle_state: str = "active",
+    configure_error: str = "",
+    model: dict | None = None,
 ) -> dict:
     """Everything a user or a test needs to see that the node is healthy (JSON-ready).
 
     ``camera``: the canonical-camera state (``CameraSetup.describe``: focal lengths, scale,
-    network resolution), published as the ``camera`` entry.
+    network resolution), published as the ``camera`` entry.  ``lifecycle_state``: the
+    managed node's state label (the plain node is always ``active``); ``configure_error``:
+    why the last ``configure`` failed, empty after a successful one.  ``model``: the
+    identity of the loaded network (``ModelIdentity.to_dict``: file, weights sha256,
+    canonical focal length, precision path, device), empty while none is loaded.
     """
     counters = asdict(pipeline) if pipeline is not None else {}
     return {
+        "lifecycle_state": lifecycle_state,
+        "configure_error": configure_error,
+        "model": model or {},
         "events_type": events_type,
         "camera": camera or {},
         **counters,
@@ -103,11 +113,16 @@ def stats_json(stats: dict) -> str:
 
 
 def diagnostic_status(stats: dict, previous: dict | None, *, name: str, hardware_id: str) -> DiagnosticStatus:
-    """OK, or WARN when windows were dropped / messages were malformed since ``previous``, ERROR on failures."""
+    """OK, or WARN when windows were dropped / messages were malformed since ``previous``, ERROR on failures.
+
+    A managed node that is not active says so (OK: it was told to be), or ERROR with the
+    reason after a failed ``configure``.
+    """
 
     def grew(key: str) -> bool:
         return previous is not None and stats.get(key, 0) > previous.get(key, 0)
 
+    state = stats.get("lifecycle_state", "active")
     level, message = DiagnosticStatus.OK, "running"
     if not stats.get("windows"):
         level, message = DiagnosticStatus.WARN, "no event windows yet"
@@ -117,6 +132,10 @@ def diagnostic_status(stats: dict, previous: dict | None, *, name: str, hardware
         level, message = DiagnosticStatus.WARN, "malformed event messages dropped"
     if grew("inference_failures") or grew("internal_errors"):
         level, message = DiagnosticStatus.ERROR, "inference or callback failures"
+    if state != "active":
+        level, message = DiagnosticStatus.OK, f"{state} (lifecycle)"
+        if stats.get("configure_error"):
+            level, message = DiagnosticStatus.ERROR, f"configure failed: {stats['configure_error']}"
     flat: dict = {}
     for key, value in stats.items():
         if isinstance(value, dict):  # one level of nesting (camera, resets_by_reason) as dotted keys

@@ -68,9 +68,9 @@ def test_reset_before_any_stream_says_so_and_stats_are_empty(make_node, tiny_che
 
 
 def test_random_weights_need_an_explicit_opt_in(make_node, tmp_path, monkeypatch):
-    from e2depth_ros.node import depth_node
+    from e2depth_ros.node import model_loading
 
-    monkeypatch.setattr(depth_node, "shipped_checkpoint", lambda: None)  # as if models/ were empty
+    monkeypatch.setattr(model_loading, "shipped_checkpoint", lambda: None)  # as if models/ were empty
     with pytest.raises(CheckpointError, match="allow_random_weights:=true"):
         make_node()
     node, _ = make_node("allow_random_weights:=true", "width:=16", "height:=16")

@@ -14,7 +14,7 @@ from e2depth_ros.errors import ConfigError
 from e2depth_ros.model import precision
 from e2depth_ros.model.backends import BACKENDS
 from e2depth_ros.model.precision import AUTO, PRECISION_CHOICES, resolve_precision
-from e2depth_ros.node.depth_node import load_estimator
+from e2depth_ros.node.model_loading import load_estimator
 from e2depth_ros.node.parameters import read_config
 
 
