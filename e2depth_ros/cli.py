@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("e2depth_ros.sim.cli:main", "generate a DENSE-like synthetic event dataset"),
     "predict": ("e2depth_ros.predict:main", "run a checkpoint on voxel grids or event windows"),
     "bench": ("e2depth_ros.bench.cli:main", "measure throughput against in-run baselines"),
+    "play": ("e2depth_ros.play.cli:main", "publish a bag's messages with their recorded timing (no ros2 bag needed)"),
     "demo": ("e2depth_ros.demo:main", "the built-in end-to-end demo"),
 }
 

@@ -16,9 +16,7 @@ from e2depth_ros.types import EventBatch
 T0_NS = 1_600_000_000 * 10**9
 
 
-def random_scene(
-    seconds: float, width: int, height: int, *, rate_hz: float = 20_000.0, seed: int = 0
-) -> EventBatch:
+def random_scene(seconds: float, width: int, height: int, *, rate_hz: float = 20_000.0, seed: int = 0) -> EventBatch:
     """Time-sorted events: half uniform noise, half a vertical band sweeping right."""
     rng = np.random.default_rng(seed)
     n = int(seconds * rate_hz)

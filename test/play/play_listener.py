@@ -1,0 +1,84 @@
+"""Subscriber process for the playback tests (run as a script, not collected by pytest).
+
+``python play_listener.py PLAN.json OUT.pkl``.  The plan names topics and their types,
+the subscription reliability, whether to record ``/clock``, and when to stop: after
+``count`` messages in all (or ``seconds`` after the first one), or at ``timeout``.
+Every message is recorded as (arrival time.monotonic(), topic, raw CDR bytes); ``/clock``
+as (arrival, clock ns).  Prints ``listening`` once subscribed.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import pickle
+import sys
+import threading
+import time
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+
+def _cls(msgtype: str):
+    pkg, _, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def main(argv: list[str]) -> int:
+    plan = json.loads(open(argv[0]).read())  # noqa: SIM115 - test-internal file
+    rclpy.init()
+    node = rclpy.create_node("play_listener")
+    reliability = ReliabilityPolicy.RELIABLE if plan.get("reliable") else ReliabilityPolicy.BEST_EFFORT
+    qos = QoSProfile(depth=1000, reliability=reliability)
+    lock = threading.Lock()
+    messages: list[tuple[float, str, bytes]] = []
+    clock: list[tuple[float, int]] = []
+
+    def on_message(topic: str):
+        def callback(raw: bytes) -> None:
+            with lock:
+                messages.append((time.monotonic(), topic, raw))
+
+        return callback
+
+    for topic, msgtype in plan["topics"].items():
+        node.create_subscription(_cls(msgtype), topic, on_message(topic), qos, raw=True)
+    if plan.get("clock"):
+        from rosgraph_msgs.msg import Clock
+
+        def on_clock(msg: Clock) -> None:
+            with lock:
+                clock.append((time.monotonic(), msg.clock.sec * 1_000_000_000 + msg.clock.nanosec))
+
+        node.create_subscription(Clock, "/clock", on_clock, QoSProfile(depth=100, reliability=reliability))
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    print("listening", flush=True)
+    deadline = time.monotonic() + plan.get("timeout", 60.0)
+    try:
+        while time.monotonic() < deadline:
+            with lock:
+                n, first = len(messages), messages[0][0] if messages else None
+            if plan.get("count") and n >= plan["count"]:
+                break
+            if plan.get("seconds") and first is not None and time.monotonic() - first > plan["seconds"]:
+                break
+            time.sleep(0.01)
+        time.sleep(plan.get("linger", 0.0))
+    finally:
+        with lock, open(argv[1], "wb") as fh:
+            pickle.dump({"messages": messages, "clock": clock}, fh)
+        executor.shutdown(timeout_sec=2.0)
+        spinner.join(timeout=5.0)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    print(f"received {len(messages)} messages", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
