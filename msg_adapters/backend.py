@@ -51,7 +51,8 @@ ARENA_EVENTS = 1 << 16
 NEED_SPACE = -1
 BAD_WORD = -2
 OUT = 6  # first result slot, after the largest carried state (evt3's six fields)
-STATE_SIZE = OUT + 2
+REGS = OUT + 2  # scratch: the token scans' register file, one slot per 4-bit code
+STATE_SIZE = REGS + 16
 
 
 def writable(path: Path) -> bool:
@@ -215,12 +216,20 @@ def run_scan(
     On None, ``state[OUT]`` and ``state[OUT + 1]`` locate the bad word (see
     :mod:`msg_adapters.kernels`); the carried state is then unchanged.
     """
-    n = fn(buf, start, size, time_base, width, height, state, arena.block, arena.used)
-    if n == NEED_SPACE:
-        arena.renew(int(state[OUT]))
-        n = fn(buf, start, size, time_base, width, height, state, arena.block, 0)
-    if n < 0:
-        return None
     lo = arena.used
+    n = fn(buf, start, size, time_base, width, height, state, arena.block, lo)
+    if n < 0:
+        # a token scan first asks for one slot per word, and a vector-heavy packet then for its exact count
+        for _ in range(2):
+            if n != NEED_SPACE:
+                break
+            arena.renew(int(state[OUT]))
+            lo = 0
+            n = fn(buf, start, size, time_base, width, height, state, arena.block, 0)
+        if n == NEED_SPACE:
+            msg = f"compiled scan still needs space after renewing its output block ({int(state[OUT])} slots)"
+            raise RuntimeError(msg)
+        if n < 0:
+            return None
     hi = arena.used = lo + n  # the slices are handed out once: the next message writes after them
     return arena.x[lo:hi], arena.y[lo:hi], arena.t[lo:hi], arena.p[lo:hi], state.item(OUT + 1)

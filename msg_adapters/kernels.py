@@ -16,56 +16,93 @@ height, state, block, off)``):
 * Events are written from slot ``off`` of the output ``block`` (uint8, with
   the x/y/t/p regions of :class:`msg_adapters.backend.Arena`); p is ±1.
 * The return value is the number of events kept (>= 0), :data:`NEED_SPACE`
-  when they do not fit (``state[OUT]`` then holds the slots needed: the token
-  scans write a candidate event for every vector bit, so they need one spare
-  slot) or :data:`BAD_WORD` for a malformed payload (``state[OUT]`` holds the
-  word or event index, ``state[OUT + 1]`` the offending value).
+  when they might not fit (``state[OUT]`` then holds the slots that make the
+  next call fit) or :data:`BAD_WORD` for a malformed payload (``state[OUT]``
+  holds the word or event index, ``state[OUT + 1]`` the offending value).
 * ``state`` holds the decoder's carried fields (``state[:OUT]``, named in the
-  decoder modules) and two result slots.  The carried fields are written back
-  only on success, so a failing packet leaves the stream state unchanged.
-  After a success ``state[OUT + 1]`` holds the number of events dropped for
-  lying outside the sensor.
+  decoder modules), two result slots and, from :data:`REGS`, scratch space.
+  The carried fields are written back only on success, so a failing packet
+  leaves the stream state unchanged.  After a success ``state[OUT + 1]`` holds
+  the number of events dropped for lying outside the sensor.
 
 Explicit signatures make the dispatchers compile (or load from the disk cache)
 when :func:`compile_scan` runs, never on a live message; a call with other
-argument types raises instead of compiling.
+argument types raises instead of compiling.  Only the scans are cached, under
+a name that carries a digest of every source they are built from
+(:data:`SOURCE_DIGEST`): numba's own cache key covers this file's text alone,
+not the format constants read from the decoder modules.
 """
 
 from __future__ import annotations
 
+import hashlib
+import logging
+import sys
+import types as pytypes
+from pathlib import Path
+
 import numpy as np
-from numba import njit, types
+from llvmlite import ir
+from numba import carray, njit, types
+from numba.extending import intrinsic
 
-# The format constants are read from the decoder modules and frozen into the compiled code.  numba's disk
-# cache is keyed on this file alone: after changing a constant there, touch this file to recompile.
-from msg_adapters import evt3, libcaer, libcaer_cmp, mono
-from msg_adapters.backend import BAD_WORD, EVENT_BYTES, NEED_SPACE, OUT
+from msg_adapters import backend, evt3, libcaer, libcaer_cmp, mono
+from msg_adapters.backend import BAD_WORD, EVENT_BYTES, NEED_SPACE, OUT, REGS
 
-__all__ = ["SCANS", "compile_scan"]
+__all__ = ["SCANS", "SOURCE_DIGEST", "compile_scan", "prune_cache"]
+
+log = logging.getLogger("msg_adapters")
+
+#: every module whose text or constants end up in the compiled scans (this one included)
+SOURCES = (sys.modules[__name__], backend, evt3, libcaer, libcaer_cmp, mono)
+#: part of each cached scan's name: a changed source gives new cache files instead of stale code
+SOURCE_DIGEST = hashlib.sha256(b"".join(Path(m.__file__).read_bytes() for m in SOURCES)).hexdigest()[:16]
 
 _COORD = evt3.COORD_MASK  # 11-bit coordinates in both token formats
 _NS_PER_US = 1000
 _NS_PER_S = 1_000_000_000
 _ROLL = 1 << evt3.ROLLOVER_SHIFT
-_ONE = np.uint64(1)
+#: output slots the token scans ask for beyond one per word: a vector word writes 12 candidate slots
+_SPARE = 12
 
-_opts = {"cache": True, "nogil": True}
+# helpers are not cached on their own: they compile into each scan, whose cache key covers them
+_opts = {"nogil": True}
+
+
+@intrinsic
+def _pointer(typingctx, address):  # noqa: ANN001, ARG001 (numba intrinsic signature)
+    """``void *`` of an integer address, for :func:`numba.carray` (numba has no public cast)."""
+    if not isinstance(address, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ARG001
+        return builder.inttoptr(args[0], ir.IntType(8).as_pointer())
+
+    return types.voidptr(address), codegen
 
 
 @njit(inline="always", **_opts)
-def _view(buf, start: int, nbytes: int, dtype):  # -> 1-D array of dtype
-    """The payload as words of ``dtype`` (zero-copy; x86 and arm64 load unaligned words natively)."""
-    return np.frombuffer(buf, np.uint8)[start : start + nbytes].view(dtype)
+def _view(buf, start: int, count: int, dtype):  # -> 1-D array of dtype
+    """``count`` words of ``dtype`` from byte ``start`` of ``buf`` (zero-copy; x86 and arm64 load unaligned
+    words natively); the caller keeps them within ``buf``."""
+    return carray(_pointer(np.frombuffer(buf, np.uint8).ctypes.data + start), count, dtype)
 
 
 @njit(inline="always", **_opts)
 def _outputs(block, off: int):  # -> (x u16, y u16, t i64, p i8) slots from ``off``
-    """The typed regions of an output block (see :class:`msg_adapters.backend.Arena`), from slot ``off``."""
+    """The typed regions of an output block (see :class:`msg_adapters.backend.Arena`), from slot ``off``.
+
+    Built with ``carray`` from the block's address: ``ndarray.view`` costs
+    about 60 ns a region, a tenth of a small message's budget.  The views
+    hold no reference; ``block`` is an argument, alive for the whole call.
+    """
     cap = block.shape[0] // EVENT_BYTES
-    t = block[: 8 * cap].view(np.int64)
-    x = block[8 * cap : 10 * cap].view(np.uint16)
-    y = block[10 * cap : 12 * cap].view(np.uint16)
-    return x[off:], y[off:], t[off:], block[12 * cap : 13 * cap].view(np.int8)[off:]
+    size = cap - off
+    address = block.ctypes.data
+    t = carray(_pointer(address + 8 * off), size, np.int64)
+    x = carray(_pointer(address + 8 * cap + 2 * off), size, np.uint16)
+    y = carray(_pointer(address + 10 * cap + 2 * off), size, np.uint16)
+    return x, y, t, carray(_pointer(address + 12 * cap + off), size, np.int8)
 
 
 @njit(inline="always", **_opts)
@@ -96,10 +133,38 @@ def _fits(state, ot, slots: int) -> bool:
 
 
 @njit(**_opts)
+def _token_events(words, addr: int, v12: int, v8: int) -> int:
+    """Events of ``words``: one per ``addr`` word and per set bit of a vector word (for :func:`_vector_fits`)."""
+    events = 0
+    for i in range(words.shape[0]):
+        w = np.int64(words[i])
+        c = w >> 12
+        events += (c == addr) + (c == v12) * _bits(w & 0xFFF) + (c == v8) * _bits(w & 0xFF)
+    return events
+
+
+@njit(inline="always", **_opts)
+def _vector_fits(state, ot, k, words, i: int, addr: int, v12: int, v8: int) -> bool:
+    """Whether vector word ``i`` may write its candidate slots from slot ``k``.
+
+    The token scans check the output size once per packet, as one slot per word
+    plus :data:`_SPARE`; only a vector word can emit more than one event, so
+    only it checks that one slot per remaining word still fits after its
+    candidates.  When not, the need is counted exactly (a second pass, taken
+    only then), with room for that check to pass at every vector word.
+    """
+    if np.int64(k) + _SPARE + (words.shape[0] - i - 1) <= ot.shape[0]:
+        return True
+    state[OUT] = _token_events(words, addr, v12, v8) + words.shape[0] + _SPARE
+    return False
+
+
+@njit(**_opts)
 def _finish(ox, oy, ot, op, n: int, width: int, height: int, state) -> int:
     """Drop (never clamp) the events of slots ``:n`` outside the sensor; record the count; return those kept.
 
-    The count is a branch-free vectorised pass; the compaction only runs when something is outside.
+    For the word-per-event formats, whose write loops vectorise: the count is a
+    branch-free vectorised pass, and the compaction only runs when something is outside.
     """
     dropped = 0
     for k in range(n):
@@ -115,38 +180,6 @@ def _finish(ox, oy, ot, op, n: int, width: int, height: int, state) -> int:
     return kept
 
 
-@njit(**_opts)
-def _token_slots(words, addr: int, v12: int, v8: int, room: int) -> int:
-    """Slots the events of ``words`` need (one per ``addr`` word and set vector bit, plus one spare).
-
-    First a vectorised upper bound (12 or 8 per vector word); the exact count,
-    with its population counts, runs only when the bound exceeds ``room``.
-    """
-    a, b, d = np.uint64(addr), np.uint64(v12), np.uint64(v8)
-    bound = np.uint64(0)  # 64 bits: 12 per word overflows 32 bits for a payload over 700 MB
-    for i in range(words.shape[0]):
-        c = np.uint64(words[i]) >> np.uint64(12)
-        bound += np.uint64(c == a) + np.uint64(12) * np.uint64(c == b) + np.uint64(8) * np.uint64(c == d)
-    if np.int64(bound) < room:
-        return np.int64(bound) + 1
-    need = 1
-    for i in range(words.shape[0]):
-        w = np.int64(words[i])
-        c = w >> 12
-        need += (c == addr) + (c == v12) * _bits(w & 0xFFF) + (c == v8) * _bits(w & 0xFF)
-    return need
-
-
-@njit(inline="always", **_opts)
-def _tokens_fit(state, ot, words, addr: int, v12: int, v8: int, most: int) -> bool:
-    """:func:`_fits` for a token payload of at most ``most`` events per word, counted only when that might not fit.
-
-    The scans write a candidate event at slot k for every vector bit (libcaer_cmp: for every word), so one
-    slot beyond the events must exist.
-    """
-    return most * words.shape[0] < ot.shape[0] or _fits(state, ot, _token_slots(words, addr, v12, v8, ot.shape[0]))
-
-
 @njit(inline="always", **_opts)
 def _evt3_high(high: int, v: int) -> int:
     """TIME_HIGH update with upstream's 24-bit wrap rule (a drop of more than MIN_DISTANCE is a wrap)."""
@@ -155,11 +188,24 @@ def _evt3_high(high: int, v: int) -> int:
     return (high & -_ROLL) | (v << 12)
 
 
+#: evt3 codes handled off the hot path (ADDR_X emits, ADDR_Y and TIME_LOW are plain register writes)
+_EVT3_RARE = (1 << evt3.TIME_HIGH) | (1 << evt3.VECT_BASE_X) | (1 << evt3.VECT_12) | (1 << evt3.VECT_8)
+_EVT3_RARE |= evt3.UNKNOWN_BITS
+
+
 def _scan_evt3(buf, start, nbytes, time_base, width, height, state, block, off):
-    """evt3 packet: one pass of the state machine; codes validated in the same pass, state written at the end."""
-    words = _view(buf, start, nbytes, np.uint16)
+    """evt3 packet: one pass of the state machine; codes validated in the same pass, state written at the end.
+
+    Every word's 12-bit value is stored into a register file indexed by its
+    code (``state[REGS + code]``), so ADDR_Y and TIME_LOW cost no branch; the
+    ADDR_X event reads y and the time low back from it.  Measured 1.4x faster
+    than one branch per code, which LLVM turns into a mispredicting jump table.
+    """
+    words = _view(buf, start, nbytes >> 1, np.uint16)
     ox, oy, ot, op = _outputs(block, off)  # from here on slots count from 0
     n = words.shape[0]
+    if not _fits(state, ot, n + _SPARE):
+        return NEED_SPACE
     found = state[5] != 0
     y, low, high, pol, base = state[0], state[1], state[2], state[3], state[4]
     # upstream findValidTime: events start after the first TIME_LOW preceded by a TIME_HIGH in one packet;
@@ -181,35 +227,41 @@ def _scan_evt3(buf, start, nbytes, time_base, width, height, state, block, off):
                     found = True
                     break
     body = words[first:]  # sliced, so that indices start at 0 (no negative-index checks in the loops)
-    if not _tokens_fit(state, ot, body, evt3.ADDR_X, evt3.VECT_12, evt3.VECT_8, 12):
-        return NEED_SPACE
+    regs = state[REGS:]
+    regs[evt3.ADDR_Y] = y
+    regs[evt3.TIME_LOW] = low
     k = np.uint64(0)  # unsigned slot index: no negative-index wraparound check on the four stores
-    bad = 0
-    t = (high | low) * _NS_PER_US
+    events = 0  # kept and dropped
+    bad = False
     for i in range(body.shape[0]):
         w = np.int64(body[i])
         c, v = w >> 12, w & 0xFFF
-        bad |= (evt3.UNKNOWN_BITS >> c) & 1
-        # most frequent first; a switch of branches beats branch-free selects here (measured)
+        regs[c] = v
         if c == evt3.ADDR_X:
-            _put(ox, oy, ot, op, k, v & _COORD, y, t, v >> 11)
-            k += _ONE
-        elif c == evt3.ADDR_Y:
-            y = v & _COORD
-        elif c == evt3.TIME_LOW:
-            low = v
-            t = (high | low) * _NS_PER_US
-        elif c == evt3.TIME_HIGH:
-            high = _evt3_high(high, v)
-            t = (high | low) * _NS_PER_US
-        elif c == evt3.VECT_BASE_X:
-            base, pol = v & _COORD, v >> 11
-        elif c == evt3.VECT_12 or c == evt3.VECT_8:
-            nbits = 12 if c == evt3.VECT_12 else 8
-            for b in range(nbits):  # every bit writes, only set bits advance: no branch per bit
-                _put(ox, oy, ot, op, k, (base + b) & 0xFFFF, y, t, pol)
-                k += np.uint64((v >> b) & 1)
-            base = (base + nbits) & 0xFFFF
+            x, y = v & _COORD, regs[evt3.ADDR_Y] & _COORD
+            _put(ox, oy, ot, op, k, x, y, (high | regs[evt3.TIME_LOW]) * _NS_PER_US, v >> 11)
+            k += np.uint64((x < width) & (y < height))
+            events += 1
+        elif (_EVT3_RARE >> c) & 1:
+            if c == evt3.TIME_HIGH:
+                high = _evt3_high(high, v)
+            elif c == evt3.VECT_BASE_X:
+                base, pol = v & _COORD, v >> 11
+            elif c == evt3.VECT_12 or c == evt3.VECT_8:
+                if not _vector_fits(state, ot, k, body, i, evt3.ADDR_X, evt3.VECT_12, evt3.VECT_8):
+                    return NEED_SPACE
+                nbits = 12 if c == evt3.VECT_12 else 8
+                y = regs[evt3.ADDR_Y] & _COORD
+                y_in = np.uint64(y < height)
+                t = (high | regs[evt3.TIME_LOW]) * _NS_PER_US
+                for b in range(nbits):  # every bit writes, only set bits inside the sensor advance
+                    x = (base + b) & 0xFFFF
+                    _put(ox, oy, ot, op, k, x, y, t, pol)
+                    k += np.uint64((v >> b) & 1) & y_in & np.uint64(x < width)
+                events += _bits(v & ((1 << nbits) - 1))
+                base = (base + nbits) & 0xFFFF
+            else:
+                bad = True
     if bad:
         for i in range(body.shape[0]):
             c = np.int64(body[i]) >> 12
@@ -217,50 +269,68 @@ def _scan_evt3(buf, start, nbytes, time_base, width, height, state, block, off):
                 state[OUT] = first + i
                 state[OUT + 1] = c
                 return BAD_WORD
+    y, low = regs[evt3.ADDR_Y] & _COORD, regs[evt3.TIME_LOW]
     state[0], state[1], state[2], state[3], state[4], state[5] = y, low, high, pol, base, found
-    return _finish(ox, oy, ot, op, np.int64(k), width, height, state)
+    kept = np.int64(k)
+    state[OUT + 1] = events - kept
+    return kept
 
 
 def _scan_libcaer_cmp(buf, start, nbytes, time_base, width, height, state, block, off):
-    """libcaer_cmp packet: time words restart at 0; x, vector base y and polarity carry over."""
-    words = _view(buf, start, nbytes, np.uint16)
+    """libcaer_cmp packet: time words restart at 0; x, vector base y and polarity carry over.
+
+    Register file as in :func:`_scan_evt3`: TIME_HIGH, TIME_LOW, ADDR_X and the
+    ignored codes 6-15 are plain stores; ADDR_Y emits, reading x and the time
+    words back.  Measured 1.5x faster at 10k-event messages than branch-free
+    masks for every word, and as fast on driver-like streams.
+    """
+    words = _view(buf, start, nbytes >> 1, np.uint16)
     ox, oy, ot, op = _outputs(block, off)
     n = words.shape[0]
-    if not _tokens_fit(state, ot, words, libcaer_cmp.ADDR_Y, -1, libcaer_cmp.VECT_8, 8):
+    if not _fits(state, ot, n + _SPARE):
         return NEED_SPACE
-    x, base, pol = state[0], state[1], state[2]
-    high = low = 0
+    base, pol = state[1], state[2]
+    regs = state[REGS:]
+    regs[libcaer_cmp.ADDR_X] = state[0]
+    regs[libcaer_cmp.TIME_HIGH] = 0
+    regs[libcaer_cmp.TIME_LOW] = 0
     k = np.uint64(0)
+    events = 0
     for i in range(n):
         w = np.int64(words[i])
         c, v = w >> 12, w & 0xFFF
-        # branch-free for the address and time words (measured 1.2-1.8x faster than branches on driver-like
-        # streams, whose irregular time words defeat prediction): every word writes an ADDR_Y event, only
-        # ADDR_Y advances, and the state updates are masks (-1 where the code matches)
-        _put(ox, oy, ot, op, k, x, v & _COORD, time_base + (high | low) * _NS_PER_US, v >> 11)
-        k += np.uint64(c == libcaer_cmp.ADDR_Y)
-        m = -np.int64(c == libcaer_cmp.ADDR_X)
-        x = (x & ~m) | (v & _COORD & m)
-        m = -np.int64(c == libcaer_cmp.TIME_HIGH)
-        high = (high & ~m) | ((v << 12) & m)
-        m = -np.int64(c == libcaer_cmp.TIME_LOW)
-        low = (low & ~m) | (v & m)
-        if c == libcaer_cmp.VECT_BASE_Y:
+        regs[c] = v
+        if c == libcaer_cmp.ADDR_Y:
+            x, y = regs[libcaer_cmp.ADDR_X] & _COORD, v & _COORD
+            us = (regs[libcaer_cmp.TIME_HIGH] << 12) | regs[libcaer_cmp.TIME_LOW]
+            _put(ox, oy, ot, op, k, x, y, time_base + us * _NS_PER_US, v >> 11)
+            k += np.uint64((x < width) & (y < height))
+            events += 1
+        elif c == libcaer_cmp.VECT_BASE_Y:
             base, pol = v & _COORD, v >> 11
         elif c == libcaer_cmp.VECT_8:
-            t = time_base + (high | low) * _NS_PER_US
+            if not _vector_fits(state, ot, k, words, i, libcaer_cmp.ADDR_Y, -1, libcaer_cmp.VECT_8):
+                return NEED_SPACE
+            x = regs[libcaer_cmp.ADDR_X] & _COORD
+            x_in = np.uint64(x < width)
+            us = (regs[libcaer_cmp.TIME_HIGH] << 12) | regs[libcaer_cmp.TIME_LOW]
+            t = time_base + us * _NS_PER_US
             for b in range(8):
-                _put(ox, oy, ot, op, k, x, (base + b) & 0xFFFF, t, pol)
-                k += np.uint64((v >> b) & 1)
+                y = (base + b) & 0xFFFF
+                _put(ox, oy, ot, op, k, x, y, t, pol)
+                k += np.uint64((v >> b) & 1) & x_in & np.uint64(y < height)
+            events += _bits(v & 0xFF)
             base = (base + 8) & 0xFFFF
-    state[0], state[1], state[2] = x, base, pol
-    return _finish(ox, oy, ot, op, np.int64(k), width, height, state)
+    state[0], state[1], state[2] = regs[libcaer_cmp.ADDR_X] & _COORD, base, pol
+    kept = np.int64(k)
+    state[OUT + 1] = events - kept
+    return kept
 
 
 def _scan_libcaer(buf, start, nbytes, time_base, width, height, state, block, off):
     """libcaer packet: 8-byte {u32 data, i32 ts}; a ts below the previous one is a 2^31 µs rollover."""
-    data = _view(buf, start, nbytes, np.uint32)
-    ts = _view(buf, start, nbytes, np.int32)
+    data = _view(buf, start, nbytes >> 2, np.uint32)
+    ts = _view(buf, start, nbytes >> 2, np.int32)
     ox, oy, ot, op = _outputs(block, off)
     n = data.shape[0] >> 1
     if not _fits(state, ot, n):
@@ -283,7 +353,7 @@ def _scan_libcaer(buf, start, nbytes, time_base, width, height, state, block, of
 
 def _scan_mono(buf, start, nbytes, time_base, width, height, state, block, off):
     """mono packet: 64-bit words, polarity bit 63, y bits 48-62, x bits 32-47, dt ns bits 0-31."""
-    words = _view(buf, start, nbytes, np.uint32)
+    words = _view(buf, start, nbytes >> 2, np.uint32)
     ox, oy, ot, op = _outputs(block, off)
     n = words.shape[0] >> 1
     if not _fits(state, ot, n):
@@ -308,11 +378,11 @@ def _scan_dvs(buf, start, nbytes, time_base, width, height, state, block, off):
     if n == 0:
         return _finish(ox, oy, ot, op, 0, width, height, state)
     raw = np.frombuffer(buf, np.uint8)
-    h = raw[start : start + 12].view(np.uint16)
+    h = _view(buf, start, 6, np.uint16)
     sec = np.int64(np.int32(np.uint32(h[2]) | (np.uint32(h[3]) << 16)))
     nsec = np.int64(h[4]) | (np.int64(h[5]) << 16)
     _put(ox, oy, ot, op, 0, h[0], h[1], sec * _NS_PER_S + nsec, raw[start + 12] != 0)
-    h = raw[start - 2 : start + 12 + 16 * (n - 1)].view(np.uint16)  # ends at the last event's nsec
+    h = _view(buf, start - 2, 7 + 8 * (n - 1), np.uint16)  # ends at the last event's nsec
     pol = raw[start + 12 :]
     for i in range(1, n):
         j = 8 * i
@@ -339,6 +409,68 @@ def _signatures() -> list:
     return [types.int64(buf, *tail) for buf in bufs]
 
 
-def compile_scan(name: str):  # -> numba Dispatcher
-    """The compiled scan ``name`` (loaded from the disk cache when it is there), for ``bytes`` and uint8 arrays."""
-    return njit(_signatures(), **_opts)(SCANS[name])
+def _named_for_cache(fn: pytypes.FunctionType) -> pytypes.FunctionType:
+    """A copy of ``fn`` whose qualified name carries :data:`SOURCE_DIGEST` (numba names cache files after it)."""
+    copy = pytypes.FunctionType(fn.__code__, fn.__globals__, fn.__name__, fn.__defaults__, fn.__closure__)
+    copy.__qualname__ = f"{fn.__qualname__}_{SOURCE_DIGEST}"
+    return copy
+
+
+def compile_scan(name: str, cache: bool = True):  # -> numba Dispatcher
+    """The compiled scan ``name`` (loaded from the disk cache when it is there), for ``bytes`` and uint8 arrays.
+
+    Without a writable cache directory (numba then refuses ``cache=True``) the
+    scan compiles in memory, with one warning per process.
+    """
+    fn = _named_for_cache(SCANS[name])
+    dispatcher = None
+    if cache:
+        try:
+            dispatcher = njit(cache=True, **_opts)(fn)
+        except RuntimeError as err:  # "cannot cache function ...: no locator available"
+            _warn_uncached(str(err))
+    if dispatcher is None:
+        dispatcher = njit(**_opts)(fn)
+    for signature in _signatures():
+        dispatcher.compile(signature)
+    dispatcher.disable_compile()
+    return dispatcher
+
+
+_warned: list[str] = []
+
+
+def _warn_uncached(reason: str) -> None:
+    if not _warned:
+        _warned.append(reason)
+        log.warning("msg_adapters: numba cannot cache the compiled scans (%s); compiling them in memory", reason)
+
+
+def cache_files(dispatcher) -> tuple[Path | None, str]:  # noqa: ANN001 (numba Dispatcher)
+    """(directory, file name prefix) of a compiled scan's cache files; directory None when it is not cached.
+
+    Reads numba's cache object (``_cache``), which has no public accessor.
+    """
+    path = getattr(getattr(dispatcher, "_cache", None), "_cache_path", None)
+    return (Path(path) if path else None), f"{Path(__file__).stem}.{dispatcher.py_func.__qualname__}-"
+
+
+def prune_cache(dispatchers) -> list[Path]:  # noqa: ANN001 (numba Dispatchers)
+    """Remove the cache files of this module that none of ``dispatchers`` uses; returns them.
+
+    Every source change leaves the previous digest's files behind (and older
+    versions cached helpers and line-numbered names of their own).
+    """
+    keep: dict[Path, list[str]] = {}
+    for dispatcher in dispatchers:
+        folder, prefix = cache_files(dispatcher)
+        if folder is not None:
+            keep.setdefault(folder, []).append(prefix)
+    removed = []
+    stem = Path(__file__).stem + "."
+    for folder, prefixes in keep.items():
+        for path in folder.glob(stem + "*.nb[ic]"):
+            if not path.name.startswith(tuple(prefixes)):
+                path.unlink(missing_ok=True)
+                removed.append(path)
+    return removed
