@@ -5,7 +5,8 @@
 2. replay it through the node's pipeline (decode -> 50 ms-style windows -> canonical camera ->
    voxels -> recurrent network -> depth back at the sensor's size) with the shipped model
    from ``models/`` (random weights, said loudly, when there is none);
-3. print the paper's metrics next to a trivial constant-depth baseline, and where
+3. print the paper's metrics next to a trivial constant-depth baseline, draw one frame
+   (events | prediction | ground truth | error, colour bar in metres) and say where
    every output went.
 """
 
@@ -120,6 +121,18 @@ def _baseline(result) -> dict:
     return {"median_depth_m": median, **{f: acc.result() for f, acc in accs.items()}}
 
 
+def _draw_strip(scored: list, estimator, path: Path) -> Path | None:
+    """The middle scored frame as one picture (None when nothing was scored)."""
+    from e2depth_ros.visualization.frames import ScoredFrameWriter
+    from e2depth_ros.visualization.writers import save_png
+
+    if not scored:
+        return None
+    index = len(scored) // 2
+    writer = ScoredFrameWriter([], estimator.encoding.min_depth, estimator.encoding.max_depth)
+    return save_png(path, writer.render(*scored[index], index))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``e2depth demo``."""
     args = _parser().parse_args(argv)
@@ -139,8 +152,15 @@ def main(argv: list[str] | None = None) -> int:
         bag = _simulate(out / "sim", args)
         estimator, model_desc = _estimator(args)
         print(f"[2/3] replaying {bag} with {model_desc} (sync {args.sync}) ...", flush=True)
+        scored: list = []
         with torch_threads(args.threads):
-            result = replay_bag(bag, estimator, ReplayConfig(sync=args.sync, keep_predictions=True))
+            result = replay_bag(
+                bag,
+                estimator,
+                ReplayConfig(sync=args.sync, keep_predictions=True),
+                on_frame=lambda match, events: scored.append((match, events)),
+            )
+        strip = _draw_strip(scored, estimator, out / "depth_strip.png")
     except E2DepthError as err:
         print(f"e2depth demo: error: {err}", file=sys.stderr)
         return 1
@@ -155,6 +175,8 @@ def main(argv: list[str] | None = None) -> int:
     (out / "results.json").write_text(json.dumps(doc, indent=1))
     npz = save_predictions(result, out / "predictions.npz")
     print(f"\noutputs: bag {bag}\n         metrics {out / 'results.json'}\n         depth maps {npz}")
+    if strip is not None:
+        print(f"         picture {strip}")
     print(f"done in {time.perf_counter() - t0:.1f} s")
     return 0
 

@@ -9,6 +9,7 @@ normalised, as the official inference does.  The output has ``log_depth``
 ``--events``, the ``voxels`` used.  With ``--events`` and ``--focal-px``, windows go
 through the canonical-camera stage (voxels at the network's size, depth back at the
 sensor's); ``--voxels`` are fed as they are, so the transform cannot apply to them.
+``--png DIR`` also writes one picture per window (events | prediction, colour bar in metres).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ if TYPE_CHECKING:
     from e2depth_ros.camera import CanonicalCamera
     from e2depth_ros.model.estimator import DepthEstimator
 
-__all__ = ["events_file_to_voxels", "main", "predict_sequence"]
+__all__ = ["events_file_to_voxels", "main", "predict_sequence", "write_pictures"]
 
 log = logging.getLogger("e2depth.predict")
 
@@ -98,7 +99,31 @@ def _parser() -> argparse.ArgumentParser:
         "--precision", default="fp32", help="fp32 (reference), auto (by CPU features) or a fast path, docs/model.md"
     )
     parser.add_argument("--device", default="cpu", help="cpu or cuda[:N]")
+    parser.add_argument(
+        "--png", metavar="DIR", help="also write one picture per window into DIR: events | prediction, colour bar in m"
+    )
     return parser
+
+
+def write_pictures(
+    directory: str | Path, depth_m: np.ndarray, estimator: DepthEstimator, events: list[np.ndarray] | None, voxels
+) -> int:
+    """One strip per window (events | prediction); events from the (N, 4) windows, else from the voxel grids."""
+    from e2depth_ros.visualization import DepthColours, PngFrames, StripRenderer, events_image, voxel_events_image
+
+    _, height, width = depth_m.shape
+    enc = estimator.encoding
+    renderer = StripRenderer(DepthColours(enc.min_depth, enc.max_depth), width, height)
+    sink = PngFrames(directory, prefix="window")
+    for i, depth in enumerate(depth_m):
+        if events is not None:
+            ev = events[i]
+            rgb = events_image(ev[:, 1].astype(np.int64), ev[:, 2].astype(np.int64), ev[:, 3] * 2 - 1, width, height)
+        else:
+            rgb = voxel_events_image(voxels[i])
+        sink.write(renderer.render(rgb, depth, title=f"window {i}"))
+    sink.close()
+    return sink.count
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -143,6 +168,13 @@ def main(argv: list[str] | None = None) -> int:
             out["voxels"] = voxels
         Path(args.output).parent.mkdir(parents=True, exist_ok=True)
         np.savez(args.output, **out)
+        if args.png:
+            windows = [np.load(p, allow_pickle=False) for p in args.events] if args.events is not None else None
+            if windows is None and voxels.shape[2:] != depth_m.shape[1:]:
+                msg = f"--png needs voxels at the depth size {depth_m.shape[1:]}, got {voxels.shape[2:]}"
+                raise ConfigError(msg)
+            count = write_pictures(args.png, depth_m, estimator, windows, voxels)
+            log.info("wrote %d pictures to %s", count, args.png)
     except (E2DepthError, OSError) as err:
         print(f"e2depth predict: {err}", file=sys.stderr)
         return 1

@@ -55,6 +55,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
     p.add_argument("--output", type=Path, help="write the result as JSON here")
     p.add_argument("--save-predictions", type=Path, help="write matched predictions and GT to this .npz")
+    p.add_argument(
+        "--video", type=Path, help="write an mp4 of every scored frame: events | prediction | ground truth | error"
+    )
+    p.add_argument("--frames", type=Path, metavar="DIR", help="write the same pictures as PNG files into DIR")
+    p.add_argument("--fps", type=float, default=20.0, help="frame rate of --video (default 20, MVSEC's depth rate)")
     p.add_argument("--quiet", action="store_true", help="no table on stdout")
     return p
 
@@ -104,8 +109,19 @@ def main(argv: list[str] | None = None) -> int:
             camera_info_topic=args.camera_info_topic,
             splat=args.splat,
         )
-        with torch_threads(args.threads):
-            result = replay_bag(args.bag, estimator, config)
+        pictures = None
+        if args.video or args.frames:
+            from e2depth_ros.visualization import open_sinks
+            from e2depth_ros.visualization.frames import ScoredFrameWriter
+
+            enc = estimator.encoding
+            pictures = ScoredFrameWriter(open_sinks(args.video, args.frames, args.fps), enc.min_depth, enc.max_depth)
+        try:
+            with torch_threads(args.threads):
+                result = replay_bag(args.bag, estimator, config, on_frame=pictures)
+        finally:
+            if pictures is not None:
+                pictures.close()
     except E2DepthError as err:
         print(f"e2depth replay: error: {err}", file=sys.stderr)
         return 1
@@ -119,6 +135,9 @@ def main(argv: list[str] | None = None) -> int:
         print(report(result))
         if args.output:
             print(f"results written to {args.output}")
+        for what, path in (("video", args.video), ("PNG frames", args.frames)):
+            if path is not None:
+                print(f"{what} of {pictures.count} scored frames written to {path}")
     if result.frames_scored == 0:
         print("e2depth replay: error: no ground-truth frame could be matched to a prediction", file=sys.stderr)
         return 1

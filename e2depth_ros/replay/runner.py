@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -39,8 +40,12 @@ from e2depth_ros.evaluation.bag import (
 from e2depth_ros.evaluation.frame_windows import FrameWindows
 from e2depth_ros.evaluation.metrics import CUTOFFS_M, MetricAccumulator
 from e2depth_ros.replay.matching import Match, TimestampMatcher
+from e2depth_ros.types import EventBatch
 
-__all__ = ["SYNC_MODES", "ReplayConfig", "ReplayResult", "replay_bag", "save_predictions"]
+__all__ = ["SYNC_MODES", "FrameCallback", "ReplayConfig", "ReplayResult", "replay_bag", "save_predictions"]
+
+#: called once per scored frame with the pair and the events of the window that predicted it
+FrameCallback = Callable[[Match, EventBatch], None]
 
 log = logging.getLogger(__name__)
 
@@ -125,10 +130,39 @@ class ReplayResult:
         return out
 
 
-class _Scorer:
-    """Both metric flavours over matched pairs, plus offset statistics; ``limit`` > 0 caps the pairs scored."""
+class _WindowEvents:
+    """Events of predicted windows by prediction stamp, until their frame is scored (or too old to be)."""
 
-    def __init__(self, max_depth: float, crop_ymax: int, keep: bool, limit: int = 0) -> None:
+    def __init__(self, retain_ns: int) -> None:
+        self.retain_ns = retain_ns
+        self._by_stamp: dict[int, EventBatch] = {}
+
+    def add(self, stamp_ns: int, events: EventBatch) -> None:
+        self._by_stamp[int(stamp_ns)] = events
+        horizon = int(stamp_ns) - self.retain_ns
+        for old in [s for s in self._by_stamp if s < horizon]:
+            del self._by_stamp[old]
+
+    def get(self, stamp_ns: int) -> EventBatch | None:
+        return self._by_stamp.get(int(stamp_ns))
+
+
+class _Scorer:
+    """Both metric flavours over matched pairs, plus offset statistics; ``limit`` > 0 caps the pairs scored.
+
+    ``on_frame`` gets every scored pair with its window's events (``window_events``).
+    """
+
+    def __init__(
+        self,
+        max_depth: float,
+        crop_ymax: int,
+        keep: bool,
+        limit: int = 0,
+        on_frame: FrameCallback | None = None,
+        window_events: _WindowEvents | None = None,
+    ) -> None:
+        self.on_frame, self.window_events = on_frame, window_events
         self.accs = {f: MetricAccumulator(f, max_depth=max_depth, cutoffs=CUTOFFS_M) for f in ("official", "metric")}
         self.crop_ymax = crop_ymax
         self.keep = keep
@@ -155,12 +189,17 @@ class _Scorer:
             self.max_offset_ns = max(self.max_offset_ns, abs(m.offset_ns))
             if self.keep:
                 self.kept.append(m)
+            if self.on_frame is not None:
+                self.on_frame(m, self.window_events.get(m.pred_stamp_ns))
 
 
-def replay_bag(path: str | Path, estimator: object, config: ReplayConfig | None = None) -> ReplayResult:
+def replay_bag(
+    path: str | Path, estimator: object, config: ReplayConfig | None = None, on_frame: FrameCallback | None = None
+) -> ReplayResult:
     """Replay ``path`` through a fresh pipeline around ``estimator`` and score it.
 
-    ``estimator`` is a :class:`~e2depth_ros.model.DepthEstimator` (reset here first).
+    ``estimator`` is a :class:`~e2depth_ros.model.DepthEstimator` (reset here first);
+    ``on_frame`` (pictures) is called for every scored frame, in scoring order.
     Raises :class:`~e2depth_ros.errors.BagError` for unreadable bags or missing topics.
     """
     from e2depth_ros.pipeline import DepthPipeline
@@ -169,8 +208,9 @@ def replay_bag(path: str | Path, estimator: object, config: ReplayConfig | None 
     t0 = time.perf_counter()
     estimator.reset()
     max_depth = cfg.max_depth if cfg.max_depth is not None else estimator.encoding.max_depth
-    scorer = _Scorer(max_depth, cfg.crop_ymax, cfg.keep_predictions, cfg.max_frames)
     matcher = TimestampMatcher(cfg.tolerance_ns)
+    window_events = _WindowEvents(matcher.retain_ns) if on_frame is not None else None
+    scorer = _Scorer(max_depth, cfg.crop_ymax, cfg.keep_predictions, cfg.max_frames, on_frame, window_events)
     window_ns = round(cfg.window_ms * 1e6)
     with GroundTruthBag(path, events_topic=cfg.events_topic, depth_topic=cfg.depth_topic) as bag:
         result = ReplayResult(str(path), cfg.sync, bag.events_type)
@@ -207,6 +247,8 @@ def replay_bag(path: str | Path, estimator: object, config: ReplayConfig | None 
                 result.predictions += 1
                 result.events += len(window.events)
                 stamp = FrameWindows.frame_stamp(window) if frame_sync else frame.stamp_ns
+                if window_events is not None:
+                    window_events.add(stamp, window.events)
                 scorer.add(matcher.add_prediction(stamp, frame.depth_m))
 
         for item in bag.stream():
