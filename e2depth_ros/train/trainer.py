@@ -166,7 +166,7 @@ class Trainer:
         self.step = 0
         self.history: list[dict] = []
         self.best: dict | None = None
-        #: data position and RNG restored by :meth:`load_optimizer` (None: a fresh run)
+        #: the data position a resumed run started from (None: a fresh run)
         self.position: DataPosition | None = None
         self._resume_state: dict | None = None
         self._sampler: ClipSampler | None = None
@@ -490,7 +490,7 @@ class Trainer:
             sampler.seek(DataPosition.from_dict(data))
         if state.get("rng"):
             _set_rng_state(state["rng"])
-        self.position = sampler.position
+        self.position = DataPosition(sampler.position.epoch, sampler.position.slot)
         log.info("data position: epoch %d, slot %d", sampler.position.epoch, sampler.position.slot)
 
 

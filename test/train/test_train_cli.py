@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
+import socket
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -90,3 +94,27 @@ def test_train_maps_every_recording_into_the_training_camera(sim_root: Path, tmp
     assert camera.canonical_focal_px == pytest.approx(target) and camera.sensor == (32, 24)
     assert main(_args(sim_root, tmp_path / "median")) == 0  # no setting: the data's median focal length
     assert load_checkpoint(tmp_path / "median" / "last.pt").camera.canonical_focal_px == pytest.approx(focals[0])
+
+
+def test_torchrun_two_ranks_resume_a_one_process_run(sim_root: Path, tmp_path: Path) -> None:
+    """``torchrun -m e2depth_ros.train``: 1 process x batch 2 for 3 steps, then 2 ranks x batch 1 for 3 more."""
+    import torch
+
+    from e2depth_ros.train.cli import main
+
+    assert main(_args(sim_root, tmp_path / "one")) == 0
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    args = _args(sim_root, tmp_path / "two", "--batch", "1", "--resume", str(tmp_path / "one" / "last.pt"))
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
+           "--master_port", str(port), "-m", "e2depth_ros.train", *args]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.count("trained 6 steps") == 1  # rank 0 alone reports
+    meta = load_checkpoint(tmp_path / "two" / "last.pt").meta
+    assert meta["steps"] == 6 and meta["data"]["world_size"] == 2
+    side = torch.load(tmp_path / "two" / "last.pt.optim", weights_only=True)
+    assert side["data"]["world_size"] == 2 and side["data"]["global_batch"] == 2
+    rows = (tmp_path / "two" / "metrics.csv").read_text().splitlines()
+    assert [r.split(",")[:2] for r in rows[1:4]] == [["train", "4"], ["train", "5"], ["train", "6"]]
