@@ -8,7 +8,9 @@
   ``<out>/tensorboard`` (``torch.utils.tensorboard`` when the ``tensorboard`` package
   is installed, else ``tensorboardX``, which ``make setup`` installs: it writes the
   same files with protobuf alone).
-- ``curves.png`` and ``preview.png`` at every validation and at the end.
+- ``curves.png`` (train loss, validation abs_rel and δ1) and ``preview.png`` (a few
+  validation frames: events | prediction | ground truth | error) at every validation
+  and at the end.
 """
 
 from __future__ import annotations
@@ -58,9 +60,11 @@ class RunMonitor:
         progress: str = "lines",
         tensorboard: bool = False,
         pictures: bool = True,
+        depth_range: tuple[float, float] = (1.0, 80.0),
     ) -> None:
         self.out_dir = Path(out_dir) if out_dir is not None else None
         self.start_step, self.total_steps = start_step, total_steps
+        self.depth_range = depth_range
         self.t0 = time.perf_counter()
         self.bar = ProgressBar(total_steps) if progress == "bar" else None
         self.train_rows: list[dict] = []
@@ -69,7 +73,7 @@ class RunMonitor:
         self.writer = None
         self.pictures = pictures and self.out_dir is not None and plotting_available()
         if pictures and self.out_dir is not None and not self.pictures:
-            log.warning("matplotlib is not installed: no curves.png / preview.png (pip install matplotlib)")
+            log.warning("matplotlib is not installed: no curves.png / preview.png (pip install matplotlib pillow)")
         if self.out_dir is None:
             return
         self.out_dir.mkdir(parents=True, exist_ok=True)
@@ -139,7 +143,7 @@ class RunMonitor:
         try:
             plot_curves(self.out_dir / "curves.png", self.train_rows, self.val_rows)
             if previews:
-                plot_preview(self.out_dir / "preview.png", previews, title=f"step {step}")
+                plot_preview(self.out_dir / "preview.png", previews, depth_range=self.depth_range, title=f"step {step}")
                 if self.writer is not None:
                     self._preview_to_tensorboard(step)
         except Exception as err:  # a picture must never stop a training run

@@ -1,8 +1,7 @@
-"""Pictures of a training run: ``curves.png`` and ``preview.png`` (matplotlib, Agg backend).
+"""Pictures of a training run: ``curves.png`` (matplotlib, Agg backend) and ``preview.png``.
 
-Kept small and local to training: there is no shared rendering module in the package
-yet (``e2depth_ros/visualization`` is planned for replay pictures, issue 15); the two
-functions here take plain arrays so they can move there unchanged.
+The preview reuses the strips of :mod:`e2depth_ros.visualization` (the pictures of replay
+and predict), so a validation frame looks the same in training and in replay.
 """
 
 from __future__ import annotations
@@ -61,35 +60,29 @@ def plot_curves(path: Path, train: Sequence[dict], val: Sequence[dict]) -> None:
     plt.close(fig)
 
 
-def plot_preview(path: Path, frames: Sequence[dict], *, title: str = "") -> None:
-    """One row per frame: events (voxel sum over bins) | prediction | ground truth (metres, log colour scale).
+def plot_preview(path: Path, frames: Sequence[dict], *, depth_range: tuple[float, float], title: str = "") -> None:
+    """Strips of the shared renderer (:mod:`e2depth_ros.visualization`: events | prediction | ground truth
+    | error, one log colour bar in metres), one row per frame, stacked into one PNG.
 
-    ``frames``: dicts with ``voxels`` (B, H, W), ``pred_m`` and ``gt_m`` (H, W; NaN = invalid).
+    ``frames``: dicts with ``voxels`` (B, H, W), ``pred_m`` and ``gt_m`` (H, W; NaN = invalid)
+    and a ``label``; ``depth_range`` is the encoding's (min, max) depth in metres.
     """
-    from matplotlib.colors import LogNorm
+    from e2depth_ros.evaluation.metrics import MetricAccumulator
+    from e2depth_ros.visualization import DepthColours, StripRenderer, voxel_events_image
+    from e2depth_ros.visualization.writers import save_png
 
-    plt = _pyplot()
-    n = max(len(frames), 1)
-    fig, axes = plt.subplots(n, 3, figsize=(9, 2.4 * n), squeeze=False, constrained_layout=True)
-    depth_cmap = plt.get_cmap("magma_r").with_extremes(bad="0.6")
-    for row, frame in zip(axes, frames, strict=False):
-        events = np.asarray(frame["voxels"]).sum(axis=0)
-        lim = float(np.abs(events).max()) or 1.0
-        gt, pred = np.asarray(frame["gt_m"]), np.asarray(frame["pred_m"])
-        finite = gt[np.isfinite(gt) & (gt > 0)]
-        lo, hi = np.percentile(finite, [2, 98]) if finite.size else (1.0, 80.0)
-        norm = LogNorm(vmin=max(float(lo), 0.1), vmax=max(float(hi), float(lo) * 1.01, 0.2))
-        row[0].imshow(events, cmap="RdBu_r", vmin=-lim, vmax=lim)
-        row[1].imshow(np.where(pred > 0, pred, np.nan), cmap=depth_cmap, norm=norm)
-        image = row[2].imshow(np.where(gt > 0, gt, np.nan), cmap=depth_cmap, norm=norm)
-        fig.colorbar(image, ax=row[2], fraction=0.046, label="m")
-        row[0].set_ylabel(frame.get("label", ""), fontsize=8)
-    for ax, name in zip(axes[0], ("events", "prediction", "ground truth"), strict=True):
-        ax.set_title(name)
-    for ax in axes.ravel():
-        ax.set_xticks([])
-        ax.set_yticks([])
-    if title:
-        fig.suptitle(title, fontsize=9)
-    _save(fig, path)
-    plt.close(fig)
+    height, width = np.asarray(frames[0]["gt_m"]).shape
+    renderer = StripRenderer(DepthColours(*depth_range), width, height)
+    rows = []
+    for frame in frames:
+        acc = MetricAccumulator("metric", max_depth=depth_range[1])
+        acc.add(frame["pred_m"], frame["gt_m"])
+        m = acc.result()["all"]
+        metrics = {k: m[k] for k in ("abs_rel", "rmse", "delta1")}
+        label = f"{title} {frame.get('label', '')}".strip()
+        rows.append(
+            renderer.render(voxel_events_image(frame["voxels"]), frame["pred_m"], frame["gt_m"], metrics, label)
+        )
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    save_png(tmp, np.concatenate(rows, axis=0))
+    os.replace(tmp, path)

@@ -321,6 +321,7 @@ class Trainer:
             monitor = RunMonitor(
                 self.out_dir, total_steps=cfg.steps, start_step=start_step,
                 progress=self.progress, tensorboard=self.tensorboard,
+                depth_range=(self.encoding.min_depth, self.encoding.max_depth),
             )  # fmt: skip
         try:
             while self.step < end:
