@@ -65,7 +65,7 @@ class EagerBackend(Backend):
 
 
 class CompiledBackend(Backend):
-    """``torch.compile`` (inductor) of :class:`FastE2DepthNet` with bf16 weights, channels-last.
+    """``torch.compile`` (inductor) of :class:`FastE2DepthNet` with bf16 (or fp32) weights, channels-last.
 
     Inductor fuses every elementwise op (gate nonlinearities, cell update, ReLU,
     skip sums, bilinear upsampling) into a few C++ loops around the oneDNN (AMX-BF16)
@@ -74,7 +74,9 @@ class CompiledBackend(Backend):
     so a new checkpoint reuses it); :meth:`prepare` compiles, ``warmup`` calls
     it.  Zero states are passed explicitly so the first window uses the same
     graph as the others.  If compilation fails (e.g. no C++ compiler) it logs a
-    warning and runs the bf16 eager path instead.  With ``int8="gates"`` the
+    warning and runs the eager path of its dtype instead.  ``dtype=torch.float32``
+    (``fp32-compile``) is for CPUs without native bf16: the same fusions around fp32
+    oneDNN convolutions, equal to ``fp32`` up to float reassociation.  With ``int8="gates"`` the
     ConvLSTM gate convs run in int8 (:func:`~e2depth_ros.model.fast.quantize_gates`,
     dynamic scales); with ``int8="all"`` the other convs too, except the head,
     the last decoder and the prediction, with static scales calibrated in the first :meth:`prepare`
@@ -85,10 +87,15 @@ class CompiledBackend(Backend):
 
     _NAMES = {"none": "bf16-compile", "gates": "int8-compile", "all": "int8-all-compile"}
 
-    def __init__(self, model: E2DepthNet, *, device: torch.device, int8: str = "none") -> None:
-        self.name = self._NAMES[int8]
+    def __init__(
+        self, model: E2DepthNet, *, device: torch.device, int8: str = "none", dtype: torch.dtype = torch.bfloat16
+    ) -> None:
+        if int8 != "none" and dtype != torch.bfloat16:
+            msg = "the int8 paths compute around bf16 convolutions"
+            raise ConfigError(msg)
+        self.name = "fp32-compile" if dtype == torch.float32 else self._NAMES[int8]
         self.device = device
-        self.dtype = torch.bfloat16
+        self.dtype = dtype
         self.model = FastE2DepthNet(model).eval().cast(self.dtype, device)
         if int8 in ("gates", "all"):
             quantize_gates(self.model)
@@ -125,8 +132,12 @@ class CompiledBackend(Backend):
             try:
                 self._compiled(x, zeros)
             except Exception as err:  # inductor raises many types (missing compiler, codegen bugs)
-                log.warning("torch.compile failed (%s: %s); using the bf16 eager path", type(err).__name__, err)
-                self._fallback = EagerBackend(self._source, device=self.device, dtype=self.dtype, channels_last=True)
+                log.warning(
+                    "torch.compile failed (%s: %s); using the %s eager path", type(err).__name__, err, self.dtype
+                )
+                self._fallback = EagerBackend(
+                    self._source, device=self.device, dtype=self.dtype, channels_last=self.dtype != torch.float32
+                )
                 return
         self._zeros[tuple(shape)] = zeros
 
@@ -164,6 +175,7 @@ BACKENDS: dict[str, Callable[[E2DepthNet, torch.device], Backend]] = {
     "fp32": _eager(torch.float32, channels_last=False),
     "bf16": _eager(torch.bfloat16, channels_last=True),
     "fp16": _eager(torch.float16, channels_last=True),
+    "fp32-compile": lambda model, device: CompiledBackend(model, device=device, dtype=torch.float32),
     "bf16-compile": lambda model, device: CompiledBackend(model, device=device),
     "int8-compile": lambda model, device: CompiledBackend(model, device=device, int8="gates"),
     "int8-all-compile": lambda model, device: CompiledBackend(model, device=device, int8="all"),
