@@ -72,7 +72,7 @@ class StreamDecoder:
         warmup((type_name,))
         self.type_name = type_name
         self._decoders: dict[tuple[str, int, int], PayloadDecoderBase] = {}
-        self._last_seq: int | None = None
+        self._next_seq: int | None = None  # the seq that follows the last message's
         self.seq_gaps = 0
         self._block_events = block_events
         self._arena = backend.Arena(block_events) if type_name == DVS_EVENT_ARRAY else None
@@ -87,15 +87,32 @@ class StreamDecoder:
         """
         for decoder in self._decoders.values():
             decoder.reset()
-        self._last_seq = None
+        self._next_seq = None
 
     def decode(self, raw: bytes | memoryview | np.ndarray) -> EventBatch:
-        """One message -> EventBatch; raises DecodeError on malformed input (state is then unchanged)."""
-        if self.type_name == EVENT_PACKET:
-            return self._decode_packet(raw)
-        if self.type_name == DVS_EVENT_ARRAY:
-            return decode_event_array(raw, self._dvs_scan, self._arena, self._learnt(raw, DvsLayout))
-        return decode_event_array_ros1(raw)
+        """One message -> EventBatch; raises DecodeError on malformed input (state is then unchanged).
+
+        The EventPacket path is written out in this one method: at driver rates
+        (about 1 kHz per stream, often of a few events) the Python calls around
+        the compiled scan are most of a message's cost.
+        """
+        if self.type_name != EVENT_PACKET:
+            if self.type_name == DVS_EVENT_ARRAY:
+                return decode_event_array(raw, self._dvs_scan, self._arena, self._learnt(raw, DvsLayout))
+            return decode_event_array_ros1(raw)
+        layout = self._layout
+        env = layout.read(raw) if layout is not None and type(raw) is bytes else None
+        if env is None:
+            env = self._learnt(raw, PacketLayout) or envelope(raw)
+        stamp_ns, frame_id, width, height, seq, time_base, encoding, big, buf, start, n = env
+        decoder = self._decoders.get((encoding, width, height))
+        if decoder is None:
+            decoder = self._new_decoder(encoding, width, height)
+        x, y, t, p, dropped = decoder.decode_events(buf, start, n, time_base, big, width, height)
+        if seq != self._next_seq and self._next_seq is not None:
+            self.seq_gaps += 1
+        self._next_seq = seq + 1
+        return new_batch(x, y, t, p, width, height, frame_id, stamp_ns, dropped)
 
     def _learnt(self, raw: bytes | memoryview | np.ndarray, kind: type[DvsLayout | PacketLayout]) -> tuple | None:
         """The header through the stream's layout, learnt again when the strings change; None for the slow path.
@@ -111,21 +128,12 @@ class StreamDecoder:
             head = None if layout is None else layout.read(raw)
         return head
 
-    def _decode_packet(self, raw: bytes | memoryview | np.ndarray) -> EventBatch:
-        env = self._learnt(raw, PacketLayout) or envelope(raw)
-        stamp_ns, frame_id, width, height, seq, time_base, encoding, big, buf, start, n = env
-        key = (encoding, width, height)
-        decoder = self._decoders.get(key)
-        if decoder is None:
-            cls = DECODERS.get(encoding)
-            if cls is None:
-                raise unknown_encoding(encoding)
-            decoder = self._decoders[key] = cls(self._compiled, self._block_events)
-        x, y, t, p, dropped = decoder.decode_events(buf, start, n, time_base, big, width, height)
-        if self._last_seq is not None and seq != self._last_seq + 1:
-            self.seq_gaps += 1
-        self._last_seq = seq
-        return new_batch(x, y, t, p, width, height, frame_id, stamp_ns, dropped)
+    def _new_decoder(self, encoding: str, width: int, height: int) -> PayloadDecoderBase:
+        cls = DECODERS.get(encoding)
+        if cls is None:
+            raise unknown_encoding(encoding)
+        decoder = self._decoders[encoding, width, height] = cls(self._compiled, self._block_events)
+        return decoder
 
 
 def decode(type_name: str, raw: bytes | memoryview | np.ndarray) -> EventBatch:

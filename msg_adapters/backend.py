@@ -18,6 +18,7 @@ import functools
 import logging
 import os
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterable, Mapping, MutableMapping
 from pathlib import Path
@@ -29,6 +30,7 @@ __all__ = [
     "ARENA_EVENTS",
     "NO_NUMBA_ENV",
     "Arena",
+    "Scan",
     "cache_dir_for",
     "enabled",
     "kernels",
@@ -66,20 +68,42 @@ def writable(path: Path) -> bool:
     return os.access(target, os.W_OK | os.X_OK)
 
 
+def usable(path: Path) -> bool:
+    """Whether ``path`` exists, or can be created, as a directory numba can write into."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return False
+    return os.access(path, os.W_OK | os.X_OK)
+
+
 def cache_dir_for(
-    package_dir: Path, environ: Mapping[str, str], is_writable: Callable[[Path], bool] = writable
+    package_dir: Path,
+    environ: Mapping[str, str],
+    is_writable: Callable[[Path], bool] = writable,
+    is_usable: Callable[[Path], bool] = usable,
 ) -> Path | None:
-    """The user cache directory to use, or None to keep numba's choice (set by the user, or in-tree writable)."""
+    """The cache directory to give numba, or None to keep its choice (set by the user, or in-tree writable).
+
+    For a read-only package: the user cache directory, else a per-user one
+    under the temporary directory, whichever exists or can be created first;
+    None when neither can (numba then tries its own, else compiles in memory).
+    """
     if environ.get(CACHE_ENV) or is_writable(package_dir):
         return None
     root = environ.get("XDG_CACHE_HOME") or str(Path(environ.get("HOME") or Path.home(), ".cache"))
-    return Path(root, USER_CACHE_SUBDIR)
+    user = f"{os.getuid()}" if hasattr(os, "getuid") else environ.get("USERNAME", "user")
+    temporary = Path(environ.get("TMPDIR") or tempfile.gettempdir(), f"{USER_CACHE_SUBDIR.parts[0]}-{user}", "numba")
+    return next((path for path in (Path(root, USER_CACHE_SUBDIR), temporary) if is_usable(path)), None)
 
 
 def _configure_cache(environ: MutableMapping[str, str]) -> None:
     """Point numba's cache to a user directory when the package directory is read-only (one log line)."""
+    if environ.get(CACHE_ENV) or writable(PACKAGE_DIR):
+        return
     target = cache_dir_for(PACKAGE_DIR, environ)
     if target is None:
+        log.warning("msg_adapters: %s is read-only and no user cache directory can be created", PACKAGE_DIR)
         return
     environ[CACHE_ENV] = str(target)
     config = sys.modules.get("numba.core.config")
@@ -113,22 +137,39 @@ def _note_disabled() -> None:
     log.info("msg_adapters: %s is set; using the numpy decoders", NO_NUMBA_ENV)
 
 
+class Scan:
+    """A compiled scan: its numba ``dispatcher`` and the entry points of its two overloads.
+
+    Why: :func:`run_scan` calls an overload's entry point directly, which skips
+    the dispatcher's resolution of nine argument types (about 0.5 µs, a tenth
+    of a small message).  The entry points still check what they unbox (an
+    array of another item size, or a non-array, raises TypeError);
+    ``on_bytes`` takes ``bytes``, ``on_array`` a C-contiguous uint8 array.
+    """
+
+    __slots__ = ("dispatcher", "on_array", "on_bytes")
+
+    def __init__(self, dispatcher: Callable[..., int], on_bytes: Callable[..., int], on_array: Callable[..., int]):
+        self.dispatcher, self.on_bytes, self.on_array = dispatcher, on_bytes, on_array
+
+
 #: compiled scans by name, filled by :func:`warmup` / :func:`scan`
-_SCANS: dict[str, Callable[..., int]] = {}
+_SCANS: dict[str, Scan] = {}
 
 
-def scan(name: str) -> Callable[..., int] | None:
+def scan(name: str) -> Scan | None:
     """The compiled scan ``name`` (see :mod:`msg_adapters.kernels`), or None for the numpy fallback.
 
     The first request compiles it or loads it from the disk cache; :func:`warmup` does that ahead of time.
     """
     if not enabled():
         return None
-    fn = _SCANS.get(name)
-    if fn is None:
+    found = _SCANS.get(name)
+    if found is None:
         module = kernels()  # not None: enabled() imported it
-        fn = _SCANS[name] = module.compile_scan(name)
-    return fn
+        dispatcher = module.compile_scan(name)
+        found = _SCANS[name] = Scan(dispatcher, *module.entry_points(dispatcher))
+    return found
 
 
 #: scans used per message type name (an EventPacket stream learns its encoding only from its first message)
@@ -201,7 +242,7 @@ class Arena:
 
 
 def run_scan(
-    fn: Callable[..., int],
+    scan: Scan,
     arena: Arena,
     state: np.ndarray,
     buf: bytes | np.ndarray,
@@ -213,9 +254,11 @@ def run_scan(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int] | None:
     """(x, y, t, p, dropped) of one scan written into ``arena``, or None for a malformed payload.
 
-    On None, ``state[OUT]`` and ``state[OUT + 1]`` locate the bad word (see
+    ``buf`` is ``bytes`` or a C-contiguous uint8 array.  On None,
+    ``state[OUT]`` and ``state[OUT + 1]`` locate the bad word (see
     :mod:`msg_adapters.kernels`); the carried state is then unchanged.
     """
+    fn = scan.on_bytes if type(buf) is bytes else scan.on_array
     lo = arena.used
     n = fn(buf, start, size, time_base, width, height, state, arena.block, lo)
     if n < 0:

@@ -98,7 +98,8 @@ class Layout:
 
     Subclasses give :meth:`find` (the fast-path header of a message and what
     their ``__init__`` needs to learn from it) and :meth:`header` (the header
-    from the unpacked fields, or None when they are not the plain case), and
+    from the unpacked fields, or None when they are not the plain case; or
+    override :meth:`read` as a whole), and
     call :meth:`_learn` with the ``strings``, (start, end) byte ranges of
     ``raw`` that must match (each u32 length included), the ``fmt`` that
     unpacks the fields from byte 0 (``struct`` pad bytes over the strings) and

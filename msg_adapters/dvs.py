@@ -13,7 +13,6 @@ which needs no padding copy and never reads past the last byte.
 from __future__ import annotations
 
 import struct
-from collections.abc import Callable
 
 import numpy as np
 
@@ -118,7 +117,7 @@ Head = tuple[int, str, int, int, int, int]
 
 def decode_event_array(
     raw: bytes | memoryview | np.ndarray,
-    scan: Callable[..., int] | str | None = AUTO,
+    scan: backend.Scan | str | None = AUTO,
     arena: Arena | None = None,
     head: Head | None = None,
 ) -> EventBatch:

@@ -143,9 +143,13 @@ def _fast_fields(buf: bytes | np.ndarray) -> tuple[Envelope, int, int, int] | No
 
 
 class PacketLayout(Layout):
-    """A stream's EventPacket envelope layout (see :class:`~msg_adapters.cdr.Layout`): one unpack per message."""
+    """A stream's EventPacket envelope layout (see :class:`~msg_adapters.cdr.Layout`): one unpack per message.
 
-    __slots__ = ("encoding", "frame_id", "start")
+    :meth:`read` is the per-message path of every EventPacket stream, so it
+    does the string checks, the unpack and the field checks in one call.
+    """
+
+    __slots__ = ("_encoding_at", "_encoding_bytes", "_frame_id_at", "_frame_id_bytes", "encoding", "frame_id", "start")
 
     def __init__(self, raw: bytes, envelope: Envelope, frame_id_end: int, encoding_at: int, flag_at: int) -> None:
         _, self.frame_id, *_, self.encoding, _, _, self.start, _ = envelope
@@ -153,13 +157,22 @@ class PacketLayout(Layout):
         seq_pad = (height_at - ENCAPSULATION_SIZE) & 4  # as in _LE_FIELDS
         fmt += f"II{seq_pad}xQQ{flag_at - encoding_at}xB{self.start - 4 - flag_at - 1}xI"  # encoding skipped
         self._learn(raw, (frame_id, (encoding_at, flag_at)), fmt, self.start)
+        (self._frame_id_at, self._frame_id_bytes), (self._encoding_at, self._encoding_bytes) = self._strings
 
     find = staticmethod(_fast_fields)
 
-    def header(self, fields: tuple, raw: bytes) -> Envelope | None:
-        b0, b1, sec, nsec, height, width, seq, time_base, big, n = fields
+    def read(self, raw: bytes) -> Envelope | None:
+        """The envelope of ``raw`` when it has this layout and is the plain case, else None."""
+        size = len(raw)
         start = self.start
-        if b0 or b1 != CDR_LE or time_base > MAX_TIME_BASE_NS or not 0 <= len(raw) - start - n <= MAX_TRAILING_BYTES:
+        if (
+            size < start
+            or not raw.startswith(self._frame_id_bytes, self._frame_id_at)
+            or not raw.startswith(self._encoding_bytes, self._encoding_at)
+        ):
+            return None
+        b0, b1, sec, nsec, height, width, seq, time_base, big, n = self._struct.unpack_from(raw)
+        if b0 or b1 != CDR_LE or time_base > MAX_TIME_BASE_NS or not 0 <= size - start - n <= MAX_TRAILING_BYTES:
             return None
         stamp_ns = sec * NS_PER_S + nsec
         return stamp_ns, self.frame_id, width, height, seq, time_base, self.encoding, big != 0, raw, start, n

@@ -49,7 +49,7 @@ from numba.extending import intrinsic
 from msg_adapters import backend, evt3, libcaer, libcaer_cmp, mono
 from msg_adapters.backend import BAD_WORD, EVENT_BYTES, NEED_SPACE, OUT, REGS
 
-__all__ = ["SCANS", "SOURCE_DIGEST", "compile_scan", "prune_cache"]
+__all__ = ["SCANS", "SOURCE_DIGEST", "compile_scan", "entry_points", "prune_cache"]
 
 log = logging.getLogger("msg_adapters")
 
@@ -70,12 +70,12 @@ _opts = {"nogil": True}
 
 
 @intrinsic
-def _pointer(typingctx, address):  # noqa: ANN001, ARG001 (numba intrinsic signature)
+def _pointer(typingctx, address):
     """``void *`` of an integer address, for :func:`numba.carray` (numba has no public cast)."""
     if not isinstance(address, types.Integer):
         return None
 
-    def codegen(context, builder, signature, args):  # noqa: ANN001, ARG001
+    def codegen(context, builder, signature, args):
         return builder.inttoptr(args[0], ir.IntType(8).as_pointer())
 
     return types.voidptr(address), codegen
@@ -437,6 +437,12 @@ def compile_scan(name: str, cache: bool = True):  # -> numba Dispatcher
     return dispatcher
 
 
+def entry_points(dispatcher) -> tuple:  # -> (on bytes, on uint8 arrays)
+    """The entry points of a compiled scan's two overloads (see :class:`msg_adapters.backend.Scan`)."""
+    on_bytes, on_array = (dispatcher.overloads[args].entry_point for args in dispatcher.signatures)
+    return on_bytes, on_array
+
+
 _warned: list[str] = []
 
 
@@ -446,7 +452,7 @@ def _warn_uncached(reason: str) -> None:
         log.warning("msg_adapters: numba cannot cache the compiled scans (%s); compiling them in memory", reason)
 
 
-def cache_files(dispatcher) -> tuple[Path | None, str]:  # noqa: ANN001 (numba Dispatcher)
+def cache_files(dispatcher) -> tuple[Path | None, str]:
     """(directory, file name prefix) of a compiled scan's cache files; directory None when it is not cached.
 
     Reads numba's cache object (``_cache``), which has no public accessor.
@@ -455,7 +461,7 @@ def cache_files(dispatcher) -> tuple[Path | None, str]:  # noqa: ANN001 (numba D
     return (Path(path) if path else None), f"{Path(__file__).stem}.{dispatcher.py_func.__qualname__}-"
 
 
-def prune_cache(dispatchers) -> list[Path]:  # noqa: ANN001 (numba Dispatchers)
+def prune_cache(dispatchers) -> list[Path]:
     """Remove the cache files of this module that none of ``dispatchers`` uses; returns them.
 
     Every source change leaves the previous digest's files behind (and older

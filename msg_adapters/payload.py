@@ -86,16 +86,30 @@ class PayloadDecoderBase:
 
         Raises DecodeError for a malformed payload and then leaves the stream state unchanged.
         """
+        scan = self._scan
+        if scan is None or big_endian or nbytes % self.UNIT:
+            return self._decode_other(buf, start, nbytes, time_base, big_endian, width, height)
+        out = backend.run_scan(scan, self._arena, self.state, buf, start, nbytes, time_base, width, height)
+        if out is None:
+            raise self.bad_word(int(self.state[backend.OUT]), int(self.state[backend.OUT + 1]), nbytes // self.UNIT)
+        return out
+
+    def _decode_other(
+        self,
+        buf: bytes | np.ndarray,
+        start: int,
+        nbytes: int,
+        time_base: int,
+        big_endian: bool,
+        width: int,
+        height: int,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+        """:meth:`decode_events` off its fast path: a partial unit, the numpy decoder, or big-endian words."""
         if nbytes % self.UNIT:
             raise _not_whole(nbytes, self.ENCODING, self.UNIT_NAME)
         if self._scan is None:
             x, y, t, p = self.decode(as_buffer(buf)[start : start + nbytes], time_base, big_endian)
             return in_sensor(x, y, t, p, width, height)
-        if big_endian:
-            order = f"u{self.WORD}"
-            buf = as_buffer(buf)[start : start + nbytes].view(">" + order).astype("<" + order).view(np.uint8)
-            start = 0
-        out = backend.run_scan(self._scan, self._arena, self.state, buf, start, nbytes, time_base, width, height)
-        if out is None:
-            raise self.bad_word(int(self.state[backend.OUT]), int(self.state[backend.OUT + 1]), nbytes // self.UNIT)
-        return out
+        order = f"u{self.WORD}"
+        words = as_buffer(buf)[start : start + nbytes].view(">" + order).astype("<" + order).view(np.uint8)
+        return self.decode_events(words, 0, nbytes, time_base, False, width, height)

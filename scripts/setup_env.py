@@ -18,6 +18,8 @@ kept in ``<venv>/.e2depth_setup.json``, so a second run does nothing and takes s
 ``verify``        import everything and resolve the ament index from a clean environment
 ``vendor``        test-only: the Jazzy launch / ros2cli tooling from ``../shared/vendor`` (``ros2 launch``,
                   ``ros2 run``) and its ``composition_interfaces``; skipped when that folder is absent
+``numba-cache``   compile the msg_adapters scans into numba's disk cache (``python -m msg_adapters.precompile``)
+                  and check that a new process loads them without compiling
 
 A failure prints ``setup failed at step <name>: <reason>`` and the log file, and exits 1.
 """
@@ -403,6 +405,14 @@ def step_vendor(ctx: Context) -> None:
         raise SetupError(f"ros2 pkg prefix {PACKAGE} gives {out.strip()}, not {ctx.venv}")
 
 
+def step_numba_cache(ctx: Context) -> None:
+    """Fill numba's cache, so that no test, node or replay pays the first compile (15 to 40 s); then check it loads."""
+    for args in ([], ["--check"]):
+        out = run(ctx, "numba-cache", [ctx.python, "-m", "msg_adapters.precompile", *args], cwd=REPO,
+                  what="precompiling the msg_adapters scans" + (" (reload check)" if args else ""))
+        print(f"    {out.strip().splitlines()[-1] if out.strip() else 'no output'}")
+
+
 def _tree(*patterns: str) -> list[Path]:
     """Files matching ``patterns``: their paths and contents feed a step's hash."""
     return sorted({p for pattern in patterns for p in REPO.glob(pattern) if p.is_file()})
@@ -427,6 +437,7 @@ STEPS: tuple[Step, ...] = (
     Step("interfaces", lambda ctx: _tree("msg_adapters/interfaces/**/*"), step_interfaces, after=("ros-wheels",)),
     Step("verify", lambda ctx: [], step_verify, after=("ament-layout", "interfaces")),
     Step("vendor", _vendor_inputs, step_vendor, after=("ros-wheels",)),
+    Step("numba-cache", lambda ctx: _tree("msg_adapters/*.py"), step_numba_cache, after=("package",)),
 )
 
 

@@ -39,13 +39,33 @@ def test_decoder_path_fixture_selects_the_implementation(decoder_path):
 def test_compiled_scans_never_compile_on_a_call(select_path):
     """Explicit signatures: a call with unexpected argument types raises instead of compiling on the spot."""
     select_path("compiled")
-    fn = backend.scan("mono")
+    fn = backend.scan("mono").dispatcher
     state = np.zeros(backend.STATE_SIZE, np.int64)
     block = np.zeros(backend.EVENT_BYTES * 4, np.uint8)
     assert fn(bytes(16), 0, 16, 0, 10, 10, state, block, 0) == 2
     with pytest.raises(TypeError, match="No matching definition"):
         fn(bytes(16), 0, 16, 0, 10, 10, state, block.view(np.int8), 0)  # an output block of the wrong dtype
     assert len(fn.signatures) == 2  # bytes and uint8 arrays, both compiled ahead of any message
+
+
+def test_scan_entry_points_decode_like_the_dispatcher_and_refuse_other_types(select_path):
+    """run_scan calls the overloads' entry points directly: same result, and another item size still raises."""
+    select_path("compiled")
+    scan = backend.scan("mono")
+    raw = ma.encode_event_packet(EventBatch(*(np.arange(3, dtype=d) for d in "HHqb"), 10, 10, "c"), "mono")
+    *_, start, n = event_packet.envelope(raw)
+    results = []
+    for fn, buf in ((scan.dispatcher, raw), (scan.on_bytes, raw), (scan.on_array, np.frombuffer(raw, np.uint8))):
+        state = np.zeros(backend.STATE_SIZE, np.int64)
+        block = np.zeros(backend.EVENT_BYTES * 8, np.uint8)
+        results.append((fn(buf, start, n, 5, 10, 10, state, block, 1), block.tolist()))
+    assert results[0] == results[1] == results[2] and results[0][0] == 3
+    state, block = np.zeros(backend.STATE_SIZE, np.int64), np.zeros(backend.EVENT_BYTES * 8, np.uint8)
+    for bad in (np.frombuffer(raw, np.int16), np.frombuffer(raw, np.uint8).astype(np.int64)):
+        with pytest.raises(TypeError, match="can't unbox array"):
+            scan.on_array(bad, start, n, 0, 10, 10, state, block, 0)
+    with pytest.raises(TypeError, match="can't unbox array"):
+        scan.on_bytes(raw, start, n, 0, 10, 10, state, block.view(np.int16), 0)
 
 
 @pytest.mark.usefixtures("decoder_path")
@@ -230,3 +250,16 @@ def test_cache_dir_follows_the_user_setting_and_writability(tmp_path):
     checked: list[Path] = []
     backend.cache_dir_for(pkg, home, lambda p: checked.append(p) or True)
     assert checked == [pkg]
+    assert (tmp_path / "home/.cache/e2depth_ros/numba").is_dir()  # the chosen directory exists
+
+
+def test_cache_dir_falls_back_to_one_that_can_be_created(tmp_path):
+    """An uncreatable user cache directory (a file in the way) gives a per-user temporary one; none at all, None."""
+    blocker = tmp_path / "home" / ".cache"
+    blocker.parent.mkdir()
+    blocker.write_text("not a directory")
+    env = {"HOME": str(tmp_path / "home"), "TMPDIR": str(tmp_path / "tmp")}
+    got = backend.cache_dir_for(tmp_path / "pkg", env, lambda p: False)
+    assert got is not None and got.is_relative_to(tmp_path / "tmp") and got.is_dir()
+    assert not backend.usable(blocker / "e2depth_ros")
+    assert backend.cache_dir_for(tmp_path / "pkg", env, lambda p: False, lambda p: False) is None

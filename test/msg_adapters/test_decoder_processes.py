@@ -47,7 +47,8 @@ def same(got, want):
     return all(np.array_equal(getattr(got, k), getattr(want, k)) for k in "xytp")
 
 def stats(names):
-    return {{n: [sum(backend.scan(n).stats.cache_hits.values()), sum(backend.scan(n).stats.cache_misses.values())]
+    return {{n: [sum(backend.scan(n).dispatcher.stats.cache_hits.values()),
+                sum(backend.scan(n).dispatcher.stats.cache_misses.values())]
             for n in names}}
 
 def report(**fields):
@@ -201,3 +202,65 @@ def test_missing_numba_falls_back_with_one_warning(tmp_path):
     result, logs = run_child(code, child_env(tmp_path))
     assert result == {"ok": True, "numba_loaded": False, "enabled": False, "spent": {}}
     assert len(logs) == 1 and logs[0].startswith("LOG WARNING msg_adapters: msg_adapters: numba is not available")
+
+
+def package_copy(tmp_path: Path, with_cache: bool) -> Path:
+    """A writable copy of msg_adapters under ``tmp_path/site``, with the repository's numba cache files if asked.
+
+    The cache files are valid in the copy: numba keys them on the source text, not on its path.
+    """
+    site = tmp_path / "site"
+    keep = ("interfaces", "*.pyc") if with_cache else ("interfaces", "__pycache__")
+    shutil.copytree(REPO / "msg_adapters", site / "msg_adapters", ignore=shutil.ignore_patterns(*keep))
+    return site
+
+
+def run_module(args: list[str], env: dict[str, str]) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, *args], env=env, cwd=Path(env["HOME"]).parent, capture_output=True, text=True, timeout=600
+    )
+
+
+@pytest.mark.slow
+@pytest.mark.usefixtures("numba_installed")
+def test_precompile_fills_the_cache_removes_stale_files_and_checks_a_reload(tmp_path):
+    """The setup step's module: every scan ready, older digests' files pruned, and --check passes afterwards."""
+    site = package_copy(tmp_path, with_cache=True)  # usually loads; compiles if the repository's cache is cold
+    pycache = site / "msg_adapters" / "__pycache__"
+    pycache.mkdir(exist_ok=True)
+    stale = [pycache / "kernels._scan_evt3_0123456789abcdef-1.py311.nbi", pycache / "kernels._finish-73.py311.1.nbc"]
+    for path in stale:
+        path.write_bytes(b"stale")
+    env = child_env(tmp_path, PYTHONPATH=os.pathsep.join([str(site), str(REPO)]))
+    first = run_module(["-m", "msg_adapters.precompile"], env)
+    assert first.returncode == 0, first.stdout + first.stderr
+    assert f"cache {pycache}" in first.stdout and "2 stale cache files removed" in first.stdout
+    assert not any(path.exists() for path in stale)
+    check = run_module(["-m", "msg_adapters.precompile", "--check"], env)
+    assert check.returncode == 0, check.stdout + check.stderr
+    assert "(0 compiled: none;" in check.stdout and "0 stale cache files removed" in check.stdout
+    digest = backend.kernels().SOURCE_DIGEST  # the copy's sources are the repository's
+    names = sorted(p.name for p in pycache.glob("kernels.*.nb[ic]"))
+    assert len(names) == 15 and all(f"_{digest}-" in name for name in names)  # 5 scans: an index, 2 overloads
+
+
+DIGEST = "from msg_adapters import kernels, backend; print(kernels.SOURCE_DIGEST)"
+
+
+@pytest.mark.usefixtures("numba_installed")
+def test_the_cache_name_follows_every_source_the_scans_are_built_from(tmp_path):
+    """numba keys its cache on kernels.py alone; the scans' names carry a digest of the format modules too."""
+    site = package_copy(tmp_path, with_cache=False)
+    env = child_env(tmp_path, PYTHONPATH=os.pathsep.join([str(site), str(REPO)]))
+    (tmp_path / "home").mkdir()
+    digests = []
+    for module in (None, "evt3.py", "backend.py", "mono.py"):
+        if module is not None:
+            with (site / "msg_adapters" / module).open("a") as f:
+                f.write("\n# a changed constant would be here\n")
+        out = run_module(["-c", DIGEST], env)
+        assert out.returncode == 0, out.stderr
+        digests.append(out.stdout.strip())
+    assert digests[0] == backend.kernels().SOURCE_DIGEST
+    assert len(set(digests)) == len(digests)
+    assert backend.scan("evt3").dispatcher.py_func.__qualname__ == f"_scan_evt3_{digests[0]}"
