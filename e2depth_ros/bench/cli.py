@@ -18,6 +18,7 @@ SECTIONS: dict[str, str] = {
     "ingest": "e2depth_ros.bench.ingest",
     "model": "e2depth_ros.bench.model",
     "node": "e2depth_ros.bench.node",
+    "train": "e2depth_ros.bench.train",
 }
 
 log = logging.getLogger("e2depth.bench")
