@@ -13,6 +13,10 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <!-- depth_lifecycle_node (rclpy.lifecycle) and launch/depth.launch.py -->
+  <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <!-- event interfaces; built from msg_adapters/interfaces/ when not installed otherwise -->
   <exec_depend>dvs_msgs</exec_depend>
   <exec_depend>event_camera_msgs</exec_depend>
@@ -24,6 +28,8 @@
   <exec_depend>python3-torch</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>ros2launch</test_depend>
+  <test_depend>ros2run</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

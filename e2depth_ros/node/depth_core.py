@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
@@ -127,6 +128,7 @@ class DepthCore:
         self._configured_entities: list = []
         self._points_pub = None
         self._unprojector = Unprojector()
+        self._points_buffer = None
         self._started = time.monotonic()
         self._reset_counters()
         declare_parameters(self, read_only=None if read_only else False)
@@ -134,8 +136,13 @@ class DepthCore:
         self._stats_pub = self.create_publisher(String, "~/stats", qos)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos)
         self._stats_period_s = float(read_value(self, "stats_period_s"))
-        self._stats_timer = self.create_timer(self._stats_period_s, self._on_stats_timer)
+        self._stats_timer = self._wall_timer(self._stats_period_s, self._on_stats_timer)
         self.add_post_set_parameters_callback(self._after_set_parameters)
+
+    def _wall_timer(self: Node, period_s: float, callback: Callable[[], None]):
+        """A timer on the steady clock: health and type detection keep going under ``use_sim_time``
+        while a bag is paused or before the first /clock."""
+        return self.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _reset_counters(self) -> None:
         self._timings = Timings()
@@ -160,9 +167,10 @@ class DepthCore:
         if cfg.width and cfg.height:
             cam = setup.for_sensor(cfg.width, cfg.height)
             estimator.warmup(*((cam.network_height, cam.network_width) if cam else (cfg.height, cfg.width)))
-        import msg_adapters
+        if cfg.events_type != "auto":  # auto: the detected type's decoders compile once it is known
+            import msg_adapters
 
-        msg_adapters.warmup(None if cfg.events_type == "auto" else (cfg.events_type,))
+            msg_adapters.warmup((cfg.events_type,))
 
         self._cfg, self._estimator, self._model, self._camera_setup, self._camera_info = (
             cfg, estimator, identity, setup, info
@@ -193,7 +201,7 @@ class DepthCore:
         if cfg.stats_period_s != self._stats_period_s:
             self.destroy_timer(self._stats_timer)
             self._stats_period_s = cfg.stats_period_s
-            self._stats_timer = self.create_timer(cfg.stats_period_s, self._on_stats_timer)
+            self._stats_timer = self._wall_timer(cfg.stats_period_s, self._on_stats_timer)
         self._topic = self.resolve_topic_name(cfg.events_topic)
         self._worker = InferenceWorker(
             self._process,
@@ -214,7 +222,7 @@ class DepthCore:
             self._subscribe(cfg.events_type)
         else:
             self.get_logger().info(f"waiting for a publisher on {self._topic} to detect its message type")
-            self._detect_timer = self.create_timer(_AUTO_DETECT_PERIOD_S, self._detect_events_type)
+            self._detect_timer = self._wall_timer(_AUTO_DETECT_PERIOD_S, self._detect_events_type)
         self._lifecycle_state = ACTIVE
 
     def _deactivate_core(self: Node) -> None:
@@ -425,7 +433,9 @@ class DepthCore:
         if self._cfg.points_intensity:
             intensity = event_counts(window.events.x, window.events.y, width, height)
         points = self._unprojector.points(depth, intr, intensity, organized=self._cfg.points_organized)
-        self._points_pub.publish(point_cloud2(points, hdr))
+        msg = point_cloud2(points, hdr, self._points_buffer)
+        self._points_pub.publish(msg)
+        self._points_buffer = msg.data  # serialized by publish: reused for the next cloud of this size
         self._points_published += 1
 
     def _on_worker_error(self: Node, item: tuple[Window, int], err: BaseException) -> None:

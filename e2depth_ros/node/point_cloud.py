@@ -18,6 +18,7 @@ event count in the window), packed without padding, little-endian.
 
 from __future__ import annotations
 
+import array
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,11 +52,17 @@ class Intrinsics:
 
 
 class Unprojector:
-    """Vectorised unprojection with the per-column and per-row ray factors cached per intrinsics."""
+    """Vectorised unprojection with the per-column and per-row ray factors cached per intrinsics.
+
+    The organised output is written into one buffer reused across calls (valid until the next
+    call): a fresh 1 MB array per 346 x 260 frame was measured 5-10x slower than the arithmetic,
+    all of it page faults.
+    """
 
     def __init__(self) -> None:
         self._key: Intrinsics | None = None
         self._rays: tuple[np.ndarray, np.ndarray] = (np.empty(0, np.float32), np.empty(0, np.float32))
+        self._out = np.empty((0, 0, 3), np.float32)
 
     def rays(self, intr: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
         """``((u - cx) / fx`` per column ``(W,)``, ``(v - cy) / fy`` per row ``(H,))``, float32."""
@@ -76,7 +83,9 @@ class Unprojector:
             raise ConfigError(msg)
         ru, rv = self.rays(intr)
         channels = 3 if intensity is None else 4
-        out = np.empty((*depth.shape, channels), dtype=np.float32)
+        if self._out.shape != (*depth.shape, channels):
+            self._out = np.empty((*depth.shape, channels), dtype=np.float32)
+        out = self._out
         np.multiply(ru[None, :], depth, out=out[..., 0])
         np.multiply(rv[:, None], depth, out=out[..., 1])
         out[..., 2] = depth
@@ -84,7 +93,8 @@ class Unprojector:
             out[..., 3] = intensity
         if organized:
             return out
-        return out[np.isfinite(depth)]
+        # compress along axis 0 of the flat view: measured 5-10x faster than out[mask] with a 2-D mask
+        return np.compress(np.isfinite(depth).reshape(-1), out.reshape(-1, channels), axis=0)
 
 
 def event_counts(x: np.ndarray, y: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -98,15 +108,19 @@ def event_counts(x: np.ndarray, y: np.ndarray, width: int, height: int) -> np.nd
 _XYZ = ("x", "y", "z")
 
 
-def point_cloud2(points: np.ndarray, hdr: Header) -> PointCloud2:
-    """PointCloud2 of (H, W, C) organised or (N, C) unorganised float32 points (C = 3: xyz, 4: + intensity)."""
+def point_cloud2(points: np.ndarray, hdr: Header, buffer: array.array | None = None) -> PointCloud2:
+    """PointCloud2 of (H, W, C) organised or (N, C) unorganised float32 points (C = 3: xyz, 4: + intensity).
+
+    ``buffer``: an ``array('B')`` to fill and use as ``data`` when it has the right size (the caller
+    reuses it once the message is published; rclpy serializes in ``publish``).
+    """
     pts = np.ascontiguousarray(points, dtype="<f4")
     channels = pts.shape[-1]
     names = (*_XYZ, "intensity")[:channels]
     fields = [PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, n in enumerate(names)]
     height, width = pts.shape[:2] if pts.ndim == 3 else (1, pts.shape[0])
     point_step = 4 * channels
-    return PointCloud2(
+    msg = PointCloud2(
         header=hdr,
         height=height,
         width=width,
@@ -114,6 +128,16 @@ def point_cloud2(points: np.ndarray, hdr: Header) -> PointCloud2:
         is_bigendian=False,
         point_step=point_step,
         row_step=point_step * width,
-        data=pts.tobytes(),
         is_dense=pts.ndim == 2 or bool(np.isfinite(pts[..., 2]).all()),
     )
+    # one copy, straight into the message's array('B'), which the setter keeps as it is (bytes would be
+    # copied twice: tobytes, then array('B', ...))
+    raw = memoryview(pts).cast("B")
+    if buffer is not None and len(buffer) == raw.nbytes:
+        memoryview(buffer)[:] = raw
+        data = buffer
+    else:
+        data = array.array("B")
+        data.frombytes(raw)
+    msg.data = data
+    return msg

@@ -24,7 +24,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
@@ -55,6 +55,9 @@ class Harness(Node):
         self.create_subscription(CameraInfo, f"{node}/camera_info", self.on_info, reliable)
         if plan.get("subscribe_color"):
             self.create_subscription(Image, f"{node}/depth_color", self.on_color, reliable)
+        self.points: dict[int, list] = {}
+        if plan.get("subscribe_points"):
+            self.create_subscription(PointCloud2, f"{node}/points", self.on_points, reliable)
         self.create_subscription(String, f"{node}/stats", self.on_stats, reliable)
         self.diagnostics: list[dict] = []
         self.create_subscription(DiagnosticArray, "/diagnostics", self.on_diagnostics, reliable)
@@ -103,6 +106,19 @@ class Harness(Node):
                 }
             )
 
+    def on_points(self, msg: PointCloud2) -> None:
+        with self.lock:
+            self.points.setdefault(self.phase, []).append(
+                {
+                    "stamp_ns": _ns(msg.header.stamp),
+                    "height": msg.height,
+                    "width": msg.width,
+                    "fields": [f.name for f in msg.fields],
+                    "is_dense": msg.is_dense,
+                    "points": np.frombuffer(bytes(msg.data), "<f4").reshape(msg.height * msg.width, -1).copy(),
+                }
+            )
+
     def on_stats(self, msg: String) -> None:
         with self.lock:
             self.stats.append((time.monotonic(), json.loads(msg.data)))
@@ -111,7 +127,7 @@ class Harness(Node):
         with self.lock:
             self.diagnostics = [
                 {"name": s.name, "level": int.from_bytes(s.level), "message": s.message,
-                 "values": {kv.key: kv.value for kv in s.values}}
+                 "values": {kv.key: kv.value for kv in s.values}, "stamp_ns": _ns(msg.header.stamp)}
                 for s in msg.status
             ]  # fmt: skip
 
@@ -207,6 +223,7 @@ def main(argv: list[str]) -> int:
                         "depth": h.depth.get(index, []),
                         "camera_info": h.info.get(index, []),
                         "color": h.color.get(index, []),
+                        "points": h.points.get(index, []),
                         "diagnostics": h.diagnostics,
                     }
                 )

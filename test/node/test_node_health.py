@@ -67,3 +67,23 @@ def test_qos_table():
         events_qos("fast")
     with pytest.raises(ConfigError, match="qos_depth must be >= 1, got 0"):
         events_qos(depth=0)
+
+
+def _state(state: str, error: str = "", model: dict | None = None) -> dict:
+    return stats_dict(
+        None, WorkerCounters(), published=0, internal_errors=0, timings=Timings().summary(), events_type="",
+        last_stamp_ns=None, uptime_s=0.0, lifecycle_state=state, configure_error=error, model=model,
+    )  # fmt: skip
+
+
+def test_diagnostics_carry_the_lifecycle_state_and_the_model_identity():
+    model = {"file": "/m/e2depth.pt", "weights_sha256": "ab" * 32, "canonical_focal_px": 100.0, "precision": "fp32"}
+    inactive = diagnostic_status(_state("inactive", model=model), None, name="n", hardware_id="h")
+    assert inactive.level == DiagnosticStatus.OK and inactive.message == "inactive (lifecycle)"
+    values = {kv.key: kv.value for kv in inactive.values}
+    assert values["lifecycle_state"] == "inactive" and values["model.weights_sha256"] == "ab" * 32
+    assert values["model.file"] == "/m/e2depth.pt" and values["model.canonical_focal_px"] == "100.0"
+    reason = "/x.pt: checkpoint file not found"
+    failed = diagnostic_status(_state("unconfigured", reason), None, name="n", hardware_id="h")
+    assert failed.level == DiagnosticStatus.ERROR and failed.message == f"configure failed: {reason}"
+    assert json.loads(stats_json(_state("unconfigured")))["model"] == {}

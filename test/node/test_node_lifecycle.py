@@ -161,4 +161,4 @@ def test_lifecycle_transitions_through_services(ros_spawn, unique_topic, tmp_pat
 
     log = node.output()
     assert "configure failed, staying unconfigured" in log and "Traceback" not in log
-    assert node.stop() == 0
+    assert node.stop(timeout=30) == 0, node.output()
