@@ -47,6 +47,8 @@ setup(
         *((f"share/{PACKAGE}/{folder}", files) for folder, files in DATA_FOLDERS.items() if files),
     ],
     install_requires=["setuptools"],
+    #: pictures (replay --video/--frames, predict --png, the demo strip); make setup installs them via requirements.txt
+    extras_require={"video": ["matplotlib", "pillow", "av"]},
     zip_safe=True,
     maintainer="e2depth_ros maintainers",
     maintainer_email="e2depth_ros@example.com",

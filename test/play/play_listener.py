@@ -2,7 +2,7 @@
 
 ``python play_listener.py PLAN.json OUT.pkl``.  The plan names topics and their types,
 the subscription reliability, whether to record ``/clock``, and when to stop: after
-``count`` messages in all (or ``seconds`` after the first one), or at ``timeout``.
+``count`` messages in all (or on ``count_topic``), ``seconds`` after the first one, or at ``timeout``.
 Every message is recorded as (arrival time.monotonic(), topic, raw CDR bytes); ``/clock``
 as (arrival, clock ns).  Prints ``listening`` once subscribed.
 """
@@ -63,6 +63,9 @@ def main(argv: list[str]) -> int:
         while time.monotonic() < deadline:
             with lock:
                 n, first = len(messages), messages[0][0] if messages else None
+            if plan.get("count_topic"):
+                with lock:
+                    n = sum(1 for m in messages if m[1] == plan["count_topic"])
             if plan.get("count") and n >= plan["count"]:
                 break
             if plan.get("seconds") and first is not None and time.monotonic() - first > plan["seconds"]:
