@@ -26,8 +26,8 @@ datasets:
     lighting: random
     camera_height: [1.0, 2.4]
     variety: true
-  # more DAVIS346-geometry scenes (added after the first model: 16 training sequences were too few to
-  # separate model from data limits); generate it alone into existing data with
+  # more DAVIS346-geometry scenes for the next training round (the shipped model did not see them: 16
+  # training sequences are too few to tell model limits from data limits); add it to existing data with
   # `e2depth simulate --config params/sim_dataset.yaml --out data/sim_v2 --datasets davis346_b`
   davis346_b:
     seed: 2029
