@@ -3,7 +3,8 @@
 Any bag ``open_reader`` reads (rosbag2 mcap or sqlite3, ROS 1, a truncated mcap).  ROS 2
 bags hold CDR already and their bytes go out untouched; ROS 1 messages are converted:
 event arrays by our vectorised decoder and encoder (a per-event generic conversion would
-be slow), every other type by the typestore of the bag's own definitions.
+be slow), every other type deserialised and serialised again as CDR by the typestore of
+the bag's own definitions.
 """
 
 from __future__ import annotations
@@ -108,7 +109,10 @@ class PlaybackSource:
 
             batch = msg_adapters.decode(msg_adapters.DVS_EVENT_ARRAY_ROS1, raw)
             return msg_adapters.encode_event_array(batch, stamp_ns=batch.stamp_ns)
-        return bytes(self._reader.typestore.ros1_to_cdr(raw, conn.msgtype))
+        # through the message object, as replay reads ROS 1 depth (rosbags' direct ros1_to_cdr expects a
+        # Header seq that its own ROS 1 deserialiser does not)
+        message = self._reader.deserialize(raw, conn.msgtype)
+        return bytes(self._reader.typestore.serialize_cdr(message, conn.msgtype))
 
     def messages(self) -> Iterator[PlayMessage]:
         """The selected messages in bag order, as CDR; a fresh pass on every call (loops)."""
