@@ -5,6 +5,8 @@ Time is int64 nanoseconds of *sensor/event time* everywhere until voxelization.
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -89,6 +91,70 @@ class EventBatch:
             last.stamp_ns,
             sum(b.dropped for b in batches),
         )
+
+
+class _EventBatchSlots:
+    """EventBatch's slots without its frozen ``__setattr__``: :func:`new_event_batch` fills one, then retypes it."""
+
+    __slots__ = EventBatch.__slots__
+
+
+#: the fields :func:`new_event_batch` sets, in order (it steps aside when EventBatch's differ)
+_BATCH_FIELDS = ("x", "y", "t", "p", "width", "height", "frame_id", "stamp_ns", "dropped")
+
+
+def _event_batch_constructor() -> Callable[..., EventBatch]:
+    """The fastest constructor equivalent to ``EventBatch(x, y, t, p, width, height, frame_id, stamp_ns, dropped)``.
+
+    Why: decoders build one batch per message, and at driver rates (about
+    1 kHz, often of a few events) the frozen dataclass ``__init__`` (one
+    ``object.__setattr__`` per field) is a sizeable part of a small message's
+    cost.  Plain attribute stores into a mutable twin of the same slot layout,
+    then a ``__class__`` assignment, give the identical EventBatch in about a
+    quarter of the time.  The dataclass does no validation, so nothing is
+    skipped.  Used only while EventBatch has exactly :data:`_BATCH_FIELDS` as
+    slots and no ``__post_init__`` (and the layouts are compatible); otherwise
+    it is the dataclass constructor itself.
+    """
+    names = tuple(f.name for f in dataclasses.fields(EventBatch))
+    if names != _BATCH_FIELDS or EventBatch.__slots__ != names or hasattr(EventBatch, "__post_init__"):
+        return EventBatch
+    new, twin, cls = object.__new__, _EventBatchSlots, EventBatch
+
+    def construct(
+        x: np.ndarray,
+        y: np.ndarray,
+        t: np.ndarray,
+        p: np.ndarray,
+        width: int,
+        height: int,
+        frame_id: str,
+        stamp_ns: int,
+        dropped: int,
+    ) -> EventBatch:
+        batch = new(twin)
+        batch.x = x
+        batch.y = y
+        batch.t = t
+        batch.p = p
+        batch.width = width
+        batch.height = height
+        batch.frame_id = frame_id
+        batch.stamp_ns = stamp_ns
+        batch.dropped = dropped
+        batch.__class__ = cls
+        return batch
+
+    try:
+        construct(*(None,) * len(names))
+    except TypeError:  # a layout CPython will not retype (e.g. EventBatch given another base class)
+        return EventBatch
+    return construct
+
+
+#: ``new_event_batch(x, y, t, p, width, height, frame_id, stamp_ns, dropped)``: ``EventBatch(...)`` of all nine
+#: fields, positional, built faster (the per-message constructor of the decoders)
+new_event_batch = _event_batch_constructor()
 
 
 @dataclass(frozen=True, slots=True)

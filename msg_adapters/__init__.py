@@ -72,6 +72,8 @@ class StreamDecoder:
         warmup((type_name,))
         self.type_name = type_name
         self._decoders: dict[tuple[str, int, int], PayloadDecoderBase] = {}
+        #: (encoding, width, height, decoder) of the last EventPacket: a stream rarely changes them
+        self._last: tuple[str, int, int, PayloadDecoderBase | None] = ("", -1, -1, None)
         self._next_seq: int | None = None  # the seq that follows the last message's
         self.seq_gaps = 0
         self._block_events = block_events
@@ -105,9 +107,12 @@ class StreamDecoder:
         if env is None:
             env = self._learnt(raw, PacketLayout) or envelope(raw)
         stamp_ns, frame_id, width, height, seq, time_base, encoding, big, buf, start, n = env
-        decoder = self._decoders.get((encoding, width, height))
-        if decoder is None:
-            decoder = self._new_decoder(encoding, width, height)
+        last_encoding, last_width, last_height, decoder = self._last
+        if encoding != last_encoding or width != last_width or height != last_height:
+            decoder = self._decoders.get((encoding, width, height))
+            if decoder is None:
+                decoder = self._new_decoder(encoding, width, height)
+            self._last = encoding, width, height, decoder
         x, y, t, p, dropped = decoder.decode_events(buf, start, n, time_base, big, width, height)
         if seq != self._next_seq and self._next_seq is not None:
             self.seq_gaps += 1

@@ -2,62 +2,15 @@
 
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Callable
-
 import numpy as np
 
-from e2depth_ros.types import EventBatch
+from e2depth_ros.types import EventBatch, new_event_batch
 
 __all__ = ["in_sensor", "make_batch", "new_batch"]
 
-#: the EventBatch fields, in order, that :func:`new_batch` sets
-BATCH_FIELDS = ("x", "y", "t", "p", "width", "height", "frame_id", "stamp_ns", "dropped")
-
-
-def _batch_constructor() -> Callable[..., EventBatch]:
-    """``EventBatch(...)`` for decoded fields, setting the slots directly when that is equivalent.
-
-    Why: the frozen dataclass ``__init__`` costs about a microsecond per
-    message, a fifth of a small message's budget.  The direct path is used only
-    while EventBatch has exactly :data:`BATCH_FIELDS` as slots and no
-    ``__post_init__``; otherwise it is the dataclass constructor itself.
-    """
-    names = tuple(f.name for f in dataclasses.fields(EventBatch))
-    if names != BATCH_FIELDS or hasattr(EventBatch, "__post_init__") or EventBatch.__slots__ != names:
-        return EventBatch
-    setters = tuple(getattr(EventBatch, name).__set__ for name in names)
-    sx, sy, st, sp, sw, sh, sf, ss, sd = setters
-    new = object.__new__
-
-    def construct(
-        x: np.ndarray,
-        y: np.ndarray,
-        t: np.ndarray,
-        p: np.ndarray,
-        width: int,
-        height: int,
-        frame_id: str,
-        stamp_ns: int,
-        dropped: int,
-    ) -> EventBatch:
-        batch = new(EventBatch)
-        sx(batch, x)
-        sy(batch, y)
-        st(batch, t)
-        sp(batch, p)
-        sw(batch, width)
-        sh(batch, height)
-        sf(batch, frame_id)
-        ss(batch, stamp_ns)
-        sd(batch, dropped)
-        return batch
-
-    return construct
-
-
-#: ``new_batch(x, y, t, p, width, height, frame_id, stamp_ns, dropped)``: an EventBatch of already checked fields
-new_batch = _batch_constructor()
+#: ``new_batch(x, y, t, p, width, height, frame_id, stamp_ns, dropped)``: an EventBatch of already checked
+#: fields, built without the frozen dataclass ``__init__`` (see :func:`e2depth_ros.types.new_event_batch`)
+new_batch = new_event_batch
 
 
 def in_sensor(
@@ -94,4 +47,4 @@ def make_batch(
     count is added to it.  ``t`` and ``p`` are (N,) arrays in the batch dtypes (i64, i8).
     """
     x, y, t, p, n_out = in_sensor(x, y, t, p, width, height)
-    return EventBatch(x, y, t, p, int(width), int(height), frame_id, int(stamp_ns), int(dropped) + n_out)
+    return new_batch(x, y, t, p, int(width), int(height), frame_id, int(stamp_ns), int(dropped) + n_out)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import pickle
 import struct
 import weakref
 from pathlib import Path
@@ -10,6 +12,7 @@ import numpy as np
 import pytest
 
 import msg_adapters as ma
+from e2depth_ros import types
 from e2depth_ros.errors import DecodeError
 from e2depth_ros.types import EventBatch
 from msg_adapters import backend, dvs, event_packet, geometry
@@ -157,15 +160,21 @@ def test_failed_packet_leaves_the_stream_state_unchanged(decoder_path, packet_of
 
 
 def test_new_batch_is_the_dataclass_batch(monkeypatch):
-    """The direct-slot constructor builds the same object, and steps aside if EventBatch grows a __post_init__."""
+    """The decoders' constructor builds the same frozen EventBatch; it steps aside if EventBatch gets __post_init__."""
     a, b = np.arange(3, dtype=np.uint16), np.arange(3, dtype=np.int64)
     fields = (a, a[::-1], b, np.ones(3, np.int8), 7, 5, "cam", 11, 2)
     fast, slow = geometry.new_batch(*fields), EventBatch(*fields)
-    assert type(fast) is EventBatch
-    for name in geometry.BATCH_FIELDS:
+    assert geometry.new_batch is not EventBatch and type(fast) is EventBatch
+    for name in (f.name for f in dataclasses.fields(EventBatch)):
         assert getattr(fast, name) is getattr(slow, name)
+    assert repr(fast) == repr(slow)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fast.width = 8
+    copied = pickle.loads(pickle.dumps(fast))
+    assert (copied.x.tolist(), copied.frame_id, copied.dropped) == ([0, 1, 2], "cam", 2)
+    assert dataclasses.replace(fast, width=9).width == 9
     monkeypatch.setattr(EventBatch, "__post_init__", lambda self: None, raising=False)
-    assert geometry._batch_constructor() is EventBatch
+    assert types._event_batch_constructor() is EventBatch
 
 
 def envelope_fields(envelope: tuple) -> tuple:
