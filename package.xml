@@ -26,8 +26,8 @@
   <exec_depend>python3-numba</exec_depend>
   <!-- rosdep key for the system package; python3-pytorch-pip is the pip alternative -->
   <exec_depend>python3-torch</exec_depend>
-  <!-- pictures (replay --video/--frames, predict --png, demo strip): colour maps, text/PNG; mp4 also needs
-       PyAV (pip install av, no rosdep key); without them only those options stop with a clear message -->
+  <!-- pictures (replay video and PNG frames, predict PNGs, the demo strip): colour maps, text and PNG; mp4
+       also needs PyAV (pip install av, no rosdep key); without them only those options stop, with a clear message -->
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-pil</exec_depend>
 
