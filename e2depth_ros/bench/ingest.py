@@ -17,6 +17,14 @@ Decoding, measured on the same bytes in the same process:
   stream, each encoded as its driver does (libcaer ``time_base`` = the
   message's first event time; evt3 on the sensor clock, state carried).
 
+Decode timing (:class:`CallSampler`, :class:`PassSampler`): the paths of a
+line (compiled, numpy, rclpy) are timed in turn, round-robin, in batches of
+about 100 µs (a stream pass message by message), and every line is timed in
+6 slices (``--quick``: 4) spread over the run.  A line reports the minimum per message
+(the achievable cost: a batch this short is rarely preempted) and the median
+(what the machine's load makes of it); its ratios are of the minima, with the
+median ratio beside them.
+
 Voxel grids: 50 ms windows of 10k, 100k and 1M events (``--quick``: 10k and
 100k) against the straightforward official-style torch ``index_add_`` code,
 run with one torch thread like the single-threaded numpy path.
@@ -25,21 +33,36 @@ run with one torch thread like the single-threaded numpy path.
 from __future__ import annotations
 
 import contextlib
+import functools
 import itertools
 import logging
 import os
 import platform
+import statistics
+import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 
 import numpy as np
 
 import msg_adapters as ma
 from e2depth_ros.bench.result import Result, best_of
 from e2depth_ros.events.voxel_grid import events_to_voxel_grid
-from e2depth_ros.types import EventBatch
+from e2depth_ros.types import EventBatch, new_event_batch
 from msg_adapters import backend
 
-__all__ = ["decode_all", "driver_stream", "run", "torch_reference_voxel_grid"]
+__all__ = [
+    "CallSampler",
+    "PassSampler",
+    "Timing",
+    "decode_all",
+    "driver_stream",
+    "run",
+    "spread",
+    "take_turns",
+    "timed_pass",
+    "torch_reference_voxel_grid",
+]
 
 log = logging.getLogger("e2depth.bench.ingest")
 SECTION = "ingest"
@@ -54,14 +77,24 @@ TYPES = {
     "mono": ma.EVENT_PACKET,
 }
 SWEEP = (10, 100, 1_000, 10_000, 100_000)
+#: the decoder paths of every decode line (rclpy is the third); the numpy fallback is the baseline of the ratios
+PATHS = ("compiled", "numpy")
 QUICK_SWEEP = (10, 1_000, 10_000)
 #: per-message event counts of the driver-like stream (libcaer_driver / metavision_driver at about 1 kHz)
 DRIVER_SIZES = (300, 3_000)
 DRIVER_MESSAGES = 60
 EVT3_CLOCK_NS = 1_000_000_000  # evt3 carries sensor time since camera start, not absolute time
-#: decode timing: best of many short rounds, the least noisy estimate on a shared machine
-TIMING_S = 0.005
-DECODE_ROUNDS = 15
+#: decode timing (see :class:`CallSampler`): wall time of one batch of calls, each line's budget in all
+BATCH_S = 100e-6
+LINE_BUDGET_S = 0.5
+QUICK_LINE_BUDGET_S = 0.12
+#: a path whose (second) call takes longer is timed in its two warm-up calls only
+SLOW_CALL_S = 0.02
+#: rounds at least of every turn of a line (see :func:`take_turns`; batches, stream passes), and the turns of a
+#: line over the run (full, --quick)
+MIN_ROUNDS = 5
+PASS_MIN_ROUNDS = 2
+TURNS = (6, 4)
 
 
 def davis_window(n: int, seed: int = 0, t0: int = 1_500_000_000_000_000_000, span_ns: int = WINDOW_NS) -> EventBatch:
@@ -130,6 +163,118 @@ def _cpu() -> str:
     flags = next((line.split(":", 1)[1].split() for line in info.splitlines() if line.startswith("flags")), [])
     has = ",".join(f for f in ("avx2", "avx512f", "amx_bf16") if f in flags) or "no avx2"
     return f"{model} x{os.cpu_count()} ({has}), load average {os.getloadavg()[0]:.1f}"
+
+
+@dataclass(frozen=True, slots=True)
+class Timing:
+    """Seconds per call (or per pass) of one path: the minimum and the median over its samples, and how many."""
+
+    best: float
+    median: float
+    samples: int
+
+
+def take_turns(steps: dict[str, Callable[[], float]], budget_s: float, min_rounds: int | None = None) -> None:
+    """Run the steps in turn, the order rotating every round, until they have used ``budget_s`` and ``min_rounds``.
+
+    A step times one batch, keeps its sample and returns the seconds it took.
+    ``min_rounds`` defaults to :data:`MIN_ROUNDS`.
+    """
+    min_rounds = MIN_ROUNDS if min_rounds is None else min_rounds
+    names, spent, rounds = list(steps), 0.0, 0
+    while names and (rounds < min_rounds or spent < budget_s):
+        first = rounds % len(names)
+        for name in names[first:] + names[:first]:
+            spent += steps[name]()
+        rounds += 1
+
+
+def _time_calls(fn: Callable[[], object], n: int) -> float:
+    start = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return time.perf_counter() - start
+
+
+class CallSampler:
+    """Per-call samples of the paths of one line, timed in turns (:func:`take_turns`) in batches of about BATCH_S.
+
+    Why: on a loaded machine the scheduler takes the core away for
+    milliseconds at a time, so an average over a few milliseconds measures
+    mostly the preemptions.  A batch of about 100 µs is rarely preempted: the
+    minimum over many batches is the achievable cost, the median shows what
+    the load makes of it.  Taking the paths in turn exposes them to the same
+    load, so the ratios of a line compare like with like; :func:`spread`
+    runs every line in several turns over the whole run.  Construction calls
+    each path twice (warm-up: lazy imports, a first output block) and sizes
+    its batches from a third call; a path whose second call takes over
+    :data:`SLOW_CALL_S` (rclpy on large ``dvs_msgs`` messages) keeps those two
+    calls as its samples and is not run again.
+    """
+
+    def __init__(self, paths: dict[str, Callable[[], object]]) -> None:
+        self.paths = paths
+        self.samples: dict[str, list[float]] = {name: [] for name in paths}
+        self.calls: dict[str, int] = {}  # calls per batch of the paths that take turns
+        for name, fn in paths.items():
+            first, once = _time_calls(fn, 1), _time_calls(fn, 1)
+            if once > SLOW_CALL_S:
+                self.samples[name] += [first, once]
+            else:
+                self.calls[name] = max(1, round(BATCH_S / min(once, _time_calls(fn, 1))))
+
+    def run(self, budget_s: float) -> None:
+        take_turns({name: functools.partial(self._batch, name) for name in self.calls}, budget_s)
+
+    def _batch(self, name: str) -> float:
+        elapsed = _time_calls(self.paths[name], self.calls[name])
+        self.samples[name].append(elapsed / self.calls[name])
+        return elapsed
+
+    def timings(self) -> dict[str, Timing]:
+        return {name: Timing(min(v), statistics.median(v), len(v)) for name, v in self.samples.items()}
+
+
+class PassSampler:
+    """Per-pass samples of ``(decode, reset)`` paths over a stream's ``messages``, one pass per turn.
+
+    A pass decodes the messages in order from a ``reset()`` (:func:`timed_pass`)
+    and times each message on its own.  Why: a pass takes milliseconds (the
+    numpy fallback tens) and is often preempted on a loaded machine; one
+    message rarely is.  The best pass is the sum over the messages of each
+    one's minimum over the passes, the median pass the sum of their medians.
+    """
+
+    def __init__(self, paths: dict[str, tuple[Callable[[bytes], object], Callable[[], None]]], messages: list[bytes]):
+        self.paths, self.messages = paths, messages
+        self.rows: dict[str, list[list[float]]] = {name: [] for name in paths}
+
+    def run(self, budget_s: float) -> None:
+        take_turns({name: functools.partial(self._pass, name) for name in self.paths}, budget_s, PASS_MIN_ROUNDS)
+
+    def _pass(self, name: str) -> float:
+        row = timed_pass(*self.paths[name], self.messages)[1]
+        self.rows[name].append(row)
+        return sum(row)
+
+    def timings(self) -> dict[str, Timing]:
+        timings = {}
+        for name, passes in self.rows.items():
+            per_message = np.asarray(passes)
+            best, median = per_message.min(axis=0).sum(), np.median(per_message, axis=0).sum()
+            timings[name] = Timing(float(best), float(median), len(passes))
+        return timings
+
+
+def spread(samplers: list[CallSampler] | list[PassSampler], budget_s: float, turns: int) -> None:
+    """Give every sampler ``budget_s`` in ``turns`` slices, one slice each in turn.
+
+    Why: the load of a shared machine changes over seconds; spreading each
+    line over the whole run lets every line meet the same quiet and busy spells.
+    """
+    for _ in range(turns):
+        for sampler in samplers:
+            sampler.run(budget_s / turns)
 
 
 def ros_baselines() -> tuple[str, dict[str, Callable[[bytes], object]]]:
@@ -232,38 +377,51 @@ def _label(n: int) -> str:
     return f"{n // 1_000_000}M" if n >= 1_000_000 else f"{n // 1000}k" if n >= 1000 else str(n)
 
 
-def _sweep(quick: bool, repeat: int) -> list[Result]:
-    """Compiled vs numpy vs rclpy per message type and message size (see the module docstring)."""
+def _sweep(quick: bool, budget_s: float, turns: int) -> list[Result]:
+    """Compiled vs numpy vs rclpy per message type and message size, interleaved (see the module docstring)."""
     base_name, baselines = ros_baselines()
-    results = []
+    lines = []
     for n in QUICK_SWEEP if quick else SWEEP:
         batch = davis_window(n, seed=n)
         for kind in TYPES:
             events = batch if kind != "evt3" else EventBatch(*_on_sensor_clock(batch), WIDTH, HEIGHT, batch.frame_id)
             raw = encode(kind, events)
-            times = {}
-            for path in ("compiled", "numpy"):
-                decoder = _decoder(kind, path == "compiled")
-                times[path] = best_of(lambda raw=raw, d=decoder: d.decode(raw), repeat, TIMING_S)
-            ros = best_of(lambda raw=raw, fn=baselines[kind]: fn(raw), repeat if n <= 1000 else 1, TIMING_S)
-            ours, numpy_rate = _rate(n, times["compiled"]), _rate(n, times["numpy"])
-            extra = {
-                "us_per_msg": times["compiled"] * 1e6,
-                "numpy_us_per_msg": times["numpy"] * 1e6,
-                "rclpy_Mev_s": _rate(n, ros),
-                "x_rclpy": ros / times["compiled"],
-                "bytes_per_event": len(raw) / n,
-            }
-            if kind == "dvs_msgs" and n == 100_000:
-                extra["target"] = ">= 200 Mev/s and >= 800x rclpy"
-            elif n == 10_000:
-                extra["target"] = ">= 100 Mev/s"
-            elif n == 10:
-                extra["target"] = "<= 5 us per message"
-            name = f"decode {kind} {_label(n)}"
-            results.append(Result(SECTION, name, ours, "Mev/s", numpy_rate, "numpy fallback", ours / numpy_rate, extra))
-        log.info("ingest: %s-event messages done (rclpy baseline: %s)", _label(n), base_name)
+            paths = {path: functools.partial(_decoder(kind, path == "compiled").decode, raw) for path in PATHS}
+            paths["rclpy"] = functools.partial(baselines[kind], raw)
+            lines.append((n, kind, len(raw), CallSampler(paths)))
+    log.info("ingest: sweep ready (%d lines; rclpy baseline: %s)", len(lines), base_name)
+    spread([sampler for *_, sampler in lines], budget_s, turns)
+    results = []
+    for n, kind, size, sampler in lines:
+        times = sampler.timings()
+        ours, numpy_rate = _rate(n, times["compiled"].best), _rate(n, times["numpy"].best)
+        extra = {**_per_message(times, 1), "rclpy_Mev_s": _rate(n, times["rclpy"].best), "bytes_per_event": size / n}
+        if kind == "dvs_msgs" and n == 100_000:
+            extra["target"] = ">= 200 Mev/s and >= 800x rclpy"
+        elif n == 10_000:
+            extra["target"] = ">= 100 Mev/s"
+        elif n == 10:
+            extra["target"] = "<= 5 us per message"
+        name = f"decode {kind} {_label(n)}"
+        results.append(Result(SECTION, name, ours, "Mev/s", numpy_rate, "numpy fallback", ours / numpy_rate, extra))
+    log.info("ingest: message-size sweep done")
     return results
+
+
+def _per_message(times: dict[str, Timing], messages: int) -> dict[str, float | int]:
+    """The per-message figures of a decode line: minimum and median µs per path, the median ratio, samples."""
+    extra: dict[str, float | int] = {
+        "us_per_msg": times["compiled"].best / messages * 1e6,
+        "us_per_msg_median": times["compiled"].median / messages * 1e6,
+        "numpy_us_per_msg": times["numpy"].best / messages * 1e6,
+        "numpy_us_per_msg_median": times["numpy"].median / messages * 1e6,
+    }
+    if "rclpy" in times:
+        extra["rclpy_us_per_msg"] = times["rclpy"].best / messages * 1e6
+        extra["x_rclpy"] = times["rclpy"].best / times["compiled"].best
+    extra["ratio_median"] = times["numpy"].median / times["compiled"].median
+    extra["samples"] = times["compiled"].samples
+    return extra
 
 
 def _on_sensor_clock(batch: EventBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -271,34 +429,82 @@ def _on_sensor_clock(batch: EventBatch) -> tuple[np.ndarray, np.ndarray, np.ndar
     return batch.x, batch.y, batch.t - batch.t[0] + EVT3_CLOCK_NS, batch.p
 
 
+def timed_pass(
+    decode: Callable[[bytes], object], reset: Callable[[], None], messages: list[bytes]
+) -> tuple[list[object], list[float]]:
+    """Decode ``messages`` in order after ``reset()`` (as a bag loop does): the outputs and each message's seconds."""
+    clock = time.perf_counter
+    out, seconds = [], []
+    reset()
+    for raw in messages:
+        start = clock()
+        out.append(decode(raw))
+        seconds.append(clock() - start)
+    return out, seconds
+
+
 def decode_all(decoder: ma.StreamDecoder, messages: list[bytes]) -> list[EventBatch]:
-    """Decode a stream's messages in order from its start (``reset()``, as a bag loop does)."""
-    decoder.reset()
-    return [decoder.decode(raw) for raw in messages]
+    """A stream's messages decoded in order from its start: one :func:`timed_pass` of ``decoder``."""
+    return timed_pass(decoder.decode, decoder.reset, messages)[0]
 
 
-def _driver_streams(repeat: int) -> list[Result]:
-    """Driver-like streams, one StreamDecoder per stream (reset between passes), compiled vs numpy."""
-    results = []
+def _driver_streams(budget_s: float, turns: int) -> list[Result]:
+    """Driver-like streams, one StreamDecoder per stream (reset between passes): compiled vs numpy vs rclpy.
+
+    rclpy is left out for ``dvs_msgs``: a pass costs it seconds (see its sweep lines).
+    """
+    _, baselines = ros_baselines()
+    lines = []
     for kind in TYPES:
         messages, stream = driver_stream(kind)
-        times = {}
-        for compiled in (True, False):
-            decoder = _decoder(kind, compiled)  # one per stream, for every pass, as the node keeps its own
-            run_once = lambda d=decoder, msgs=messages: decode_all(d, msgs)  # noqa: E731
-            times["compiled" if compiled else "numpy"] = best_of(run_once, repeat, TIMING_S)
-        n = len(stream)
-        ours, numpy_rate = _rate(n, times["compiled"]), _rate(n, times["numpy"])
+        paths = {}
+        for path in PATHS:
+            decoder = _decoder(kind, path == "compiled")  # one per stream, for every pass, as the node keeps its own
+            paths[path] = decoder.decode, decoder.reset
+        if kind != "dvs_msgs":
+            paths["rclpy"] = baselines[kind], _nothing
+        lines.append((kind, len(stream), PassSampler(paths, messages)))
+    spread([sampler for *_, sampler in lines], budget_s, turns)
+    results = []
+    for kind, n, sampler in lines:
+        times, messages = sampler.timings(), len(sampler.messages)
+        ours, numpy_rate = _rate(n, times["compiled"].best), _rate(n, times["numpy"].best)
         extra = {
-            "messages": len(messages),
-            "events_per_msg": n / len(messages),
-            "us_per_msg": times["compiled"] / len(messages) * 1e6,
+            "messages": messages,
+            "events_per_msg": n / messages,
+            **_per_message(times, messages),
             "target": ">= 50 Mev/s",
         }
         name = f"decode {kind} driver-like stream"
         results.append(Result(SECTION, name, ours, "Mev/s", numpy_rate, "numpy fallback", ours / numpy_rate, extra))
     log.info("ingest: driver-like streams done")
     return results
+
+
+def _nothing() -> None:
+    """The reset of a stateless path."""
+
+
+def _construction(budget_s: float) -> Result:
+    """The decoders' EventBatch constructor against the dataclass ``__init__``, on a 10-event message's fields."""
+    b = davis_window(10)
+    fields = (b.x, b.y, b.t, b.p, WIDTH, HEIGHT, b.frame_id, 0, 0)
+    sampler = CallSampler(
+        {"fast": functools.partial(new_event_batch, *fields), "dataclass": functools.partial(EventBatch, *fields)}
+    )
+    sampler.run(budget_s)
+    fast, slow = (sampler.timings()[name] for name in ("fast", "dataclass"))
+    extra = {"us_median": fast.median * 1e6, "dataclass_us_median": slow.median * 1e6, "samples": fast.samples}
+    return Result(
+        SECTION,
+        "EventBatch construction",
+        fast.best * 1e6,
+        "us",
+        slow.best * 1e6,
+        "dataclass __init__",
+        slow.best / fast.best,
+        extra,
+    )
 
 
 def _voxel_grids(quick: bool, repeat: int) -> list[Result]:
@@ -334,5 +540,10 @@ def run(quick: bool) -> list[Result]:
         "on" if backend.enabled() else "off",
         sum(spent.values()),
     )
-    rounds = DECODE_ROUNDS // 3 if quick else DECODE_ROUNDS
-    return [*_sweep(quick, rounds), *_driver_streams(rounds), *_voxel_grids(quick, 3 if quick else 5)]
+    budget, turns = (QUICK_LINE_BUDGET_S if quick else LINE_BUDGET_S), TURNS[quick]
+    return [
+        *_sweep(quick, budget, turns),
+        *_driver_streams(2 * budget, turns),
+        _construction(budget / 2),
+        *_voxel_grids(quick, 3 if quick else 5),
+    ]
