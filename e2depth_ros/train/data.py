@@ -438,7 +438,7 @@ class ClipDataset(torch.utils.data.Dataset):
         frames = slice(start, start + self.seq_len)
         voxels = torch.from_numpy(np.array(seq.voxels[frames, :, rows, cols], dtype=np.float32))  # a copy
         target = torch.from_numpy(self.encoding.to_log(seq.depth_m[frames, rows, cols]).astype(np.float32))[:, None]
-        seq.release(frames)
+        seq.release()  # all of it: the kernel maps neighbouring pages too (fault-around); ~0.04 ms for 2 GB
         if flip:
             voxels, target = voxels.flip(-1), target.flip(-1)
         if self.scale != 1 or zoomed:

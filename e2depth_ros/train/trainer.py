@@ -273,7 +273,8 @@ class Trainer:
 
             # fork: workers inherit the cache's read-only mappings instead of unpickling the dataset
             ctx = "fork" if "fork" in multiprocessing.get_all_start_methods() else None
-            extra = {"persistent_workers": True, "prefetch_factor": 2, "multiprocessing_context": ctx}
+            extra = {"persistent_workers": True, "prefetch_factor": 2, "multiprocessing_context": ctx,
+                     "worker_init_fn": _fixed_mmap_threshold}  # fmt: skip
         return torch.utils.data.DataLoader(
             train_set,
             batch_size=self.config.batch,
@@ -493,6 +494,19 @@ class Trainer:
             _set_rng_state(state["rng"])
         self.position = DataPosition(sampler.position.epoch, sampler.position.slot)
         log.info("data position: epoch %d, slot %d", sampler.position.epoch, sampler.position.slot)
+
+
+def _fixed_mmap_threshold(_worker_id: int) -> None:
+    """In a loader worker: serve allocations over 128 KiB by mmap, always.
+
+    glibc raises its mmap threshold to the largest block freed so far, after which every
+    clip's (L, B, H, W) copy comes from the heap; the heap then fragmented here and a
+    worker's RSS grew by ~130 MB per GB of clips read (flat with this, measured).
+    """
+    import ctypes
+
+    with contextlib.suppress(OSError, AttributeError):  # not glibc: nothing to tune
+        ctypes.CDLL("libc.so.6").mallopt(-3, 128 * 1024)  # M_MMAP_THRESHOLD
 
 
 def _data_state(sampler: ClipSampler) -> dict:
