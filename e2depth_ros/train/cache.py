@@ -246,7 +246,13 @@ class VoxelCache:
             del seq
             if directory.exists():
                 shutil.rmtree(directory)
-            os.replace(tmp, directory)
+            try:
+                os.replace(tmp, directory)
+            except OSError:
+                if not (directory / _MANIFEST).is_file():
+                    raise
+                shutil.rmtree(tmp)  # another process finished the same entry first: theirs is used
+                return
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
