@@ -344,8 +344,8 @@ class Trainer:
                         monitor.train_step(self.step, out, epoch=epoch, lr=lr, samples_per_s=rate, logged=logged)
                     if cfg.val_every and has_val and self.step % cfg.val_every == 0:
                         val, val_step = self._validate_and_keep_best(val_sequences, monitor), self.step
-                    if cfg.save_every and self.out_dir is not None and self.step % cfg.save_every == 0:
-                        if self.is_main:
+                    if cfg.save_every and self.step % cfg.save_every == 0:
+                        if self.is_main and self.out_dir is not None:
                             self.save(self.out_dir / f"checkpoint-step{self.step:06d}.pt", metrics=val)
                             self.save(self.out_dir / "last.pt", metrics=val)
                         self.dist.barrier()
@@ -367,8 +367,8 @@ class Trainer:
             if self.out_dir is not None and self.is_main:
                 self.save(self.out_dir / "last.pt", metrics=val)
                 (self.out_dir / "summary.json").write_text(json.dumps(_jsonable(summary), indent=1))
-                if monitor is not None:
-                    monitor.draw(self.previews, self.step)
+                if monitor is not None and not has_val:  # (a last validation has just drawn both pictures)
+                    monitor.draw(None, self.step)
             self.dist.barrier()
         finally:
             if monitor is not None:
