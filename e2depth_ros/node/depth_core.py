@@ -527,6 +527,10 @@ def run_node(make_node: Callable[[], Node], argv: list[str] | None, *, prog: str
         return EXIT_BAD_CONFIG
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # Ctrl-C / SIGTERM while the node was still being built: rclpy invalidated the context under it
     finally:
         if node is not None:
             node.close()
