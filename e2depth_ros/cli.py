@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "depth_lifecycle_node": ("e2depth_ros.node.depth_lifecycle_node:main", "depth_node as a managed lifecycle node"),
     "replay": ("e2depth_ros.replay.cli:main", "run a converted MVSEC mcap bag through the pipeline and score it"),
     "train": ("e2depth_ros.train.cli:main", "train the network on simulated shards or bags"),
+    "average": ("e2depth_ros.train.average:main", "average checkpoints' weights (SWA) into one checkpoint"),
     "simulate": ("e2depth_ros.sim.cli:main", "generate a DENSE-like synthetic event dataset"),
     "predict": ("e2depth_ros.predict:main", "run a checkpoint on voxel grids or event windows"),
     "bench": ("e2depth_ros.bench.cli:main", "measure throughput against in-run baselines"),

@@ -42,6 +42,7 @@ __all__ = [
     "FORMAT_VERSION",
     "OFFICIAL_ARCH",
     "LoadedCheckpoint",
+    "atomic_torch_save",
     "check_state_dict",
     "load_checkpoint",
     "official_payload",
@@ -231,17 +232,24 @@ def save_checkpoint(
         payload["camera"] = camera.to_dict()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    # a unique name opened exclusively: atomic like mkstemp, but with the umask's mode (checkpoints get shipped)
+    atomic_torch_save(payload, path)
+    log.info("saved checkpoint %s (weights sha256 %s)", path, sha[:12])
+    return sha
+
+
+def atomic_torch_save(obj: object, path: Path) -> None:
+    """``torch.save`` that never leaves a half-written ``path``: a killed run keeps the previous file.
+
+    A unique name opened exclusively is atomic like mkstemp, but keeps the umask's mode (checkpoints get shipped).
+    """
     tmp = path.with_name(f".{path.name}.{secrets.token_hex(6)}.tmp")
     try:
         with open(tmp, "xb") as fh:
-            torch.save(payload, fh)
+            torch.save(obj, fh)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    log.info("saved checkpoint %s (weights sha256 %s)", path, sha[:12])
-    return sha
 
 
 def state_dict_sha256(state_dict: dict[str, torch.Tensor]) -> str:

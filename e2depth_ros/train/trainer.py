@@ -21,9 +21,7 @@ import contextlib
 import json
 import logging
 import math
-import os
 import random
-import secrets
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
@@ -36,7 +34,7 @@ from e2depth_ros.camera import ModelCamera
 from e2depth_ros.depth_encoding import DepthEncoding
 from e2depth_ros.errors import ConfigError
 from e2depth_ros.evaluation.metrics import MetricAccumulator
-from e2depth_ros.model.checkpoint import save_checkpoint
+from e2depth_ros.model.checkpoint import atomic_torch_save, save_checkpoint
 from e2depth_ros.model.estimator import DepthEstimator
 from e2depth_ros.model.network import E2DepthNet
 from e2depth_ros.train.amp import AmpPolicy, resolve_amp
@@ -429,15 +427,7 @@ class Trainer:
             "best": dict(self.best) if self.best else None,
             "data": None if sampler is None else _data_state(sampler),
         }
-        side = path.with_name(path.name + ".optim")
-        tmp = side.with_name(f".{side.name}.{secrets.token_hex(6)}.tmp")
-        try:
-            with open(tmp, "xb") as fh:
-                torch.save(state, fh)
-            os.replace(tmp, side)
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
+        atomic_torch_save(state, path.with_name(path.name + ".optim"))
         return sha
 
     def load_optimizer(self, checkpoint_path: str | Path) -> bool:

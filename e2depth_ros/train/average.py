@@ -1,0 +1,85 @@
+"""``e2depth average``: the uniform mean of several checkpoints' weights, written as one checkpoint.
+
+Why: with the small batches a CPU affords, validation of single checkpoints swings by
+tens of percent from one save to the next; the mean of the last few checkpoints of one run
+(stochastic weight averaging, Izmailov et al. 2018) sits in the middle of that basin and is
+steadier than any one of them.  Every input must have the same architecture, depth
+encoding and camera; the output keeps them and records its inputs in ``meta``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import sys
+from pathlib import Path
+
+import torch
+
+from e2depth_ros.errors import ConfigError, E2DepthError
+from e2depth_ros.model.checkpoint import LoadedCheckpoint, load_checkpoint, save_checkpoint
+
+__all__ = ["average_checkpoints", "main"]
+
+log = logging.getLogger(__name__)
+
+
+def average_checkpoints(paths: list[Path]) -> LoadedCheckpoint:
+    """The first checkpoint with its weights replaced by the mean over ``paths`` (float64 sums).
+
+    ``sha256`` is empty: the mean has no file yet (:func:`save_checkpoint` returns its hash).
+
+    ``meta["averaged_from"]`` lists each input's path, training step and weights sha256.
+    Raises ConfigError when fewer than two are given or they differ in architecture,
+    depth encoding or camera (a mean over different models is meaningless).
+    """
+    if len(paths) < 2:
+        msg = f"averaging needs at least two checkpoints, got {len(paths)}"
+        raise ConfigError(msg)
+    loaded = [load_checkpoint(p) for p in paths]
+    first = loaded[0]
+    for other in loaded[1:]:
+        for what, a, b in (
+            ("architecture", first.config, other.config),
+            ("depth encoding", first.encoding, other.encoding),
+            ("camera", first.camera, other.camera),
+        ):
+            if a != b:
+                msg = f"{other.path}: {what} {b} differs from {first.path}'s {a}"
+                raise ConfigError(msg)
+    states = [c.model.state_dict() for c in loaded]
+    mean = {}
+    for key, ref in states[0].items():
+        total = torch.zeros_like(ref, dtype=torch.float64)
+        for state in states:
+            total += state[key].double()
+        mean[key] = (total / len(states)).to(ref.dtype)
+    first.model.load_state_dict(mean)
+    sources = [{"path": c.path, "step": c.meta.get("steps"), "weights_sha256": c.sha256} for c in loaded]
+    return dataclasses.replace(first, meta={**first.meta, "averaged_from": sources}, sha256="")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="e2depth average", description=__doc__.split("\n\n")[0])
+    p.add_argument("checkpoints", nargs="+", type=Path, help="two or more checkpoints of one architecture")
+    p.add_argument("--out", type=Path, required=True, help="the averaged checkpoint to write")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``e2depth average``; returns the exit status."""
+    args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        merged = average_checkpoints(args.checkpoints)
+        sha = save_checkpoint(args.out, merged.model, encoding=merged.encoding, meta=merged.meta, camera=merged.camera)
+    except E2DepthError as err:
+        print(f"e2depth average: {err}", file=sys.stderr)
+        return 1
+    print(f"{args.out}: mean of {len(args.checkpoints)} checkpoints (weights sha256 {sha[:12]})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
