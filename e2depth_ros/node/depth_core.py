@@ -471,6 +471,10 @@ class DepthCore:
         )
         stats["points_published"] = self._points_published
         stats["points_skipped"] = self._points_skipped
+        # matched endpoints, as this node sees them: volatile images published while nobody has
+        # matched ~/depth yet, or events sent before a player matched us, are lost without a trace
+        stats["depth_subscribers"] = self._depth_pub.get_subscription_count() if self._worker is not None else 0
+        stats["events_publishers"] = self._events_sub.get_publisher_count() if self._events_sub is not None else 0
         return stats
 
     def close(self: Node) -> None:

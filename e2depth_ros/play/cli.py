@@ -55,6 +55,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--wait-for", nargs="+", default=[], metavar="TOPIC", help="start once these have a subscriber")
     p.add_argument("--wait-timeout", type=float, default=30.0, metavar="S", help="give up waiting after S s")
+    p.add_argument(
+        "--wait-settle",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="then wait S s more: the subscribers match us after we matched them (default 0.5)",
+    )
     p.add_argument("--delay", type=float, default=0.0, metavar="S", help="sleep S s before the first message")
     p.add_argument("--report", type=Path, help="write the timing report as JSON here")
     return p
@@ -81,6 +88,7 @@ def main(argv: list[str] | None = None) -> int:
             reliability=args.reliability,
             wait_for=tuple(args.wait_for),
             wait_timeout_s=args.wait_timeout,
+            wait_settle_s=args.wait_settle,
             delay_s=args.delay,
         )
         with PlaybackSource(args.bag, topics=args.topics, start_s=args.start, duration_s=args.duration) as source:

@@ -42,7 +42,11 @@ def message_class(msgtype: str) -> type | None:
 
 @dataclass(frozen=True)
 class PlayOptions:
-    """``rate`` > 0; ``clock_hz`` 0 = no /clock; ``wait_for``: topics that need a subscriber before the start."""
+    """``rate`` > 0; ``clock_hz`` 0 = no /clock; ``wait_for``: topics that need a subscriber before the start.
+
+    ``wait_settle_s``: how long to wait after they have one, for the subscriber's side of the
+    match (see :meth:`Player.wait_for_subscribers`).
+    """
 
     rate: float = 1.0
     loop: bool = False
@@ -50,13 +54,20 @@ class PlayOptions:
     reliability: str = "auto"
     wait_for: Sequence[str] = ()
     wait_timeout_s: float = 30.0
+    wait_settle_s: float = 0.5
     delay_s: float = 0.0
 
     def __post_init__(self) -> None:
-        if not self.rate > 0 or self.clock_hz < 0 or self.delay_s < 0 or not self.wait_timeout_s > 0:
+        if (
+            not self.rate > 0
+            or self.clock_hz < 0
+            or self.delay_s < 0
+            or not self.wait_timeout_s > 0
+            or self.wait_settle_s < 0
+        ):
             msg = (
-                f"need rate > 0, clock rate >= 0, delay >= 0 and wait timeout > 0, got {self.rate}, "
-                f"{self.clock_hz}, {self.delay_s} and {self.wait_timeout_s}"
+                f"need rate > 0, clock rate >= 0, delay >= 0, wait timeout > 0 and wait settle >= 0, got "
+                f"{self.rate}, {self.clock_hz}, {self.delay_s}, {self.wait_timeout_s} and {self.wait_settle_s}"
             )
             raise ConfigError(msg)
 
@@ -100,7 +111,13 @@ class Player:
             raise ConfigError(msg)
 
     def wait_for_subscribers(self) -> None:
-        """Block until every ``wait_for`` topic has a subscriber (ConfigError after the timeout)."""
+        """Block until every ``wait_for`` topic has a subscriber (ConfigError after the timeout), then settle.
+
+        DDS discovery is asymmetric: ``get_subscription_count`` counts our writer's match,
+        and the subscriber matches our writer in turn a little later.  Until then it drops
+        what we send: for good when best effort, while a reliable one gets it repaired.
+        Nothing here can see that side, hence ``wait_settle_s``.
+        """
         pubs = {t: self._clock_pub if t == CLOCK_TOPIC else self.publishers[t] for t in self.options.wait_for}
         deadline = time.monotonic() + self.options.wait_timeout_s
         while any(p.get_subscription_count() == 0 for p in pubs.values()):
@@ -109,6 +126,7 @@ class Player:
                 msg = f"no subscriber on {lonely} within {self.options.wait_timeout_s:g} s"
                 raise ConfigError(msg)
             time.sleep(0.02)
+        time.sleep(self.options.wait_settle_s)
 
     def _publish_clock(self, bag_ns: int) -> None:
         sec, nanosec = divmod(int(bag_ns), 1_000_000_000)

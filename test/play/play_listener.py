@@ -4,7 +4,12 @@
 the subscription reliability, whether to record ``/clock``, and when to stop: after
 ``count`` messages in all (or on ``count_topic``), ``seconds`` after the first one, or at ``timeout``.
 Every message is recorded as (arrival time.monotonic(), topic, raw CDR bytes); ``/clock``
-as (arrival, clock ns).  Prints ``listening`` once subscribed.
+as (arrival, clock ns).  Prints ``listening`` once subscribed, ``matched TOPIC`` once a
+subscription has matched a publisher (this side of the match), and with a ``ready`` plan
+``{"topic": T, "key": K}`` prints ``ready`` once every subscription has matched and a JSON
+message on T has ``K >= 1``: the publisher's side of the match, which this process cannot see.
+Volatile samples published before both sides matched are lost, so the test starts the data
+only after ``ready``.
 """
 
 from __future__ import annotations
@@ -26,6 +31,16 @@ def _cls(msgtype: str):
     return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
+def _confirmed(messages: list, lock: threading.Lock, ready: dict) -> bool:
+    """Whether the latest message on ``ready["topic"]`` (std_msgs/String JSON) has ``ready["key"] >= 1``."""
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import String
+
+    with lock:
+        raw = next((m[2] for m in reversed(messages) if m[1] == ready["topic"]), None)
+    return raw is not None and json.loads(deserialize_message(raw, String).data).get(ready["key"], 0) >= 1
+
+
 def main(argv: list[str]) -> int:
     plan = json.loads(open(argv[0]).read())  # noqa: SIM115 - test-internal file
     rclpy.init()
@@ -43,8 +58,12 @@ def main(argv: list[str]) -> int:
 
         return callback
 
-    for topic, msgtype in plan["topics"].items():
-        node.create_subscription(_cls(msgtype), topic, on_message(topic), qos, raw=True)
+    subs = {
+        topic: node.create_subscription(_cls(msgtype), topic, on_message(topic), qos, raw=True)
+        for topic, msgtype in plan["topics"].items()
+    }
+    unmatched = set(subs)
+    ready = plan.get("ready")
     if plan.get("clock"):
         from rosgraph_msgs.msg import Clock
 
@@ -61,6 +80,12 @@ def main(argv: list[str]) -> int:
     deadline = time.monotonic() + plan.get("timeout", 60.0)
     try:
         while time.monotonic() < deadline:
+            for topic in sorted(t for t in unmatched if subs[t].get_publisher_count() > 0):
+                unmatched.discard(topic)
+                print(f"matched {topic}", flush=True)
+            if ready is not None and not unmatched and _confirmed(messages, lock, ready):
+                ready = None
+                print("ready", flush=True)
             with lock:
                 n, first = len(messages), messages[0][0] if messages else None
             if plan.get("count_topic"):

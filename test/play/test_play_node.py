@@ -52,7 +52,10 @@ def test_node_fed_by_playback_matches_replay(ros_spawn, tmp_path: Path, checkpoi
     expected = {m.pred_stamp_ns: m.pred_m for m in result.predictions_kept}
     assert len(expected) >= 15 and result.predictions >= len(expected)
 
+    # "ready": both sides of the ~/depth match; discovery on a loaded host can take seconds and
+    # the node's volatile images published before it are lost to the listener for good
     plan = {"topics": {DEPTH: "sensor_msgs/msg/Image", STATS: "std_msgs/msg/String"}, "reliable": True,
+            "ready": {"topic": STATS, "key": "depth_subscribers"},
             "count_topic": DEPTH, "count": result.predictions - 1, "linger": 1.0, "timeout": 120}  # fmt: skip
     (tmp_path / "plan.json").write_text(json.dumps(plan))
     listener = ros_spawn([sys.executable, LISTENER, tmp_path / "plan.json", tmp_path / "heard.pkl"])
@@ -63,6 +66,7 @@ def test_node_fed_by_playback_matches_replay(ros_spawn, tmp_path: Path, checkpoi
                    "events_type:=dvs_msgs/msg/EventArray", "canonical_camera:='off'", "qos_depth:=1000"]  # fmt: skip
     node = ros_spawn([sys.executable, "-m", "e2depth_ros.node.depth_node", "--ros-args",
                       *[a for p in node_params for a in ("-p", p)]])  # fmt: skip
+    listener.wait_for("^ready$", timeout=90)
     events = "/davis/left/events"
     play = ros_spawn([sys.executable, "-m", "e2depth_ros.play.cli", str(bag), "--topics", events,
                       "--reliability", "reliable", "--wait-for", events, "--wait-timeout", "90"])  # fmt: skip
@@ -81,7 +85,8 @@ def test_node_fed_by_playback_matches_replay(ros_spawn, tmp_path: Path, checkpoi
     stats = [json.loads(store.deserialize_cdr(raw, "std_msgs/msg/String").data) for _, t, raw in heard if t == STATS]
     final = stats[-1]
     assert final["windows_dropped"] == 0 and final["decode_errors"] == 0, json.dumps(final)
-    assert len(node_depth) == len(images) >= result.predictions - 1  # the node never flushes the last window
+    # the node never flushes the last window
+    assert len(node_depth) == len(images) >= result.predictions - 1, f"{json.dumps(final)}\n{listener.output()}"
     common = sorted(set(node_depth) & set(expected))
     assert set(expected) - set(node_depth) <= {max(expected)}  # all but replay's flushed last window
     assert len(common) >= 15
