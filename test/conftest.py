@@ -18,6 +18,9 @@ the machine (other test runs, other developers). Use:
     kills if needed and returns the exit code. Every spawned process is stopped at
     teardown, so a failing test leaves nothing running.
 
+SIGINT ignored by whoever started pytest (a background job) is handled again, so that the
+children's SIGINT works as it does in a foreground run.
+
 ``unique_topic(name)``
     ``/e2d_<pid>_<n>/<name>``: a topic name no other test run uses.
 
@@ -44,6 +47,13 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
+
+# A suite started in the background of a non-interactive shell (`make test &`, `nohup ...`)
+# inherits SIGINT ignored, and ignored signals stay ignored across exec: every node, launch
+# and playback process would then shrug off ``RosProcess.stop``'s SIGINT. Handling it here
+# makes exec reset it to the default in the children.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(autouse=True, scope="module")
