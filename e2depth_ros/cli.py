@@ -36,7 +36,8 @@ def resolve(name: str):
 
 def _usage() -> str:
     lines = ["usage: e2depth <subcommand> [args...]", "", "subcommands:"]
-    lines += [f"  {name:<11} {help_}" for name, (_, help_) in COMMANDS.items()]
+    width = max(map(len, COMMANDS))
+    lines += [f"  {name:<{width}}  {help_}" for name, (_, help_) in COMMANDS.items()]
     return "\n".join(lines)
 
 
