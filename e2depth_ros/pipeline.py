@@ -35,6 +35,7 @@ import numpy as np
 
 from e2depth_ros.camera import CameraSetup, CanonicalCamera, voxel_builder
 from e2depth_ros.errors import ConfigError, DecodeError
+from e2depth_ros.events.pixel_counts import pixel_event_counts
 from e2depth_ros.events.voxel_grid import VoxelGridBuilder
 from e2depth_ros.events.windowing import DEFAULT_MAX_GAP_NS, FixedDurationWindower
 from e2depth_ros.types import DepthFrame, EventBatch, Window
@@ -351,9 +352,4 @@ class DepthPipeline:
 
 def _event_mask(events: EventBatch, width: int, height: int) -> np.ndarray:
     """(H, W) bool: pixels hit by at least one event of the window."""
-    x = events.x.astype(np.intp)
-    y = events.y.astype(np.intp)
-    inside = (x < width) & (y < height)
-    mask = np.zeros(height * width, dtype=bool)
-    mask[y[inside] * width + x[inside]] = True
-    return mask.reshape(height, width)
+    return pixel_event_counts(events.x, events.y, width, height) > 0

@@ -26,6 +26,7 @@ from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
 
 from e2depth_ros.errors import ConfigError
+from e2depth_ros.events.pixel_counts import pixel_event_counts
 
 __all__ = ["Intrinsics", "Unprojector", "event_counts", "point_cloud2"]
 
@@ -98,11 +99,8 @@ class Unprojector:
 
 
 def event_counts(x: np.ndarray, y: np.ndarray, width: int, height: int) -> np.ndarray:
-    """(H, W) float32 events per pixel; events outside the image are not counted."""
-    xi, yi = np.asarray(x, dtype=np.int64), np.asarray(y, dtype=np.int64)
-    inside = (xi < width) & (yi < height)
-    flat = np.bincount(yi[inside] * width + xi[inside], minlength=width * height)
-    return flat.astype(np.float32).reshape(height, width)
+    """(H, W) float32 events per pixel (the cloud's intensity); events outside the image are not counted."""
+    return pixel_event_counts(x, y, width, height).astype(np.float32)
 
 
 _XYZ = ("x", "y", "z")

@@ -17,6 +17,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from e2depth_ros.errors import ConfigError
+from e2depth_ros.events.pixel_counts import pixel_event_counts
 
 __all__ = ["DepthColours", "StripRenderer", "events_image", "require", "voxel_events_image"]
 
@@ -38,13 +39,11 @@ def require(module: str, what: str):
 
 def events_image(x: np.ndarray, y: np.ndarray, p: np.ndarray, width: int, height: int) -> np.ndarray:
     """(H, W, 3) uint8: red where positive events dominate a pixel, blue for negative, black for none."""
-    idx = np.asarray(y, np.int64) * width + np.asarray(x, np.int64)
-    inside = (idx >= 0) & (idx < width * height)
-    net = np.bincount(idx[inside], weights=np.sign(np.asarray(p, np.float64)[inside]), minlength=width * height)
-    hits = np.bincount(idx[inside], minlength=width * height) > 0
+    net = pixel_event_counts(x, y, width, height, weights=np.sign(np.asarray(p, np.float64)))
+    hits = pixel_event_counts(x, y, width, height) > 0
     kind = np.where(net > 0, 2, np.where(hits, 1, 0))
     kind[(net == 0) & hits] = 2  # a tie still saw events: show them
-    return _EVENT_COLOURS[kind.reshape(height, width)]
+    return _EVENT_COLOURS[kind]
 
 
 def voxel_events_image(voxels: np.ndarray) -> np.ndarray:
