@@ -8,6 +8,8 @@ Four measurements, each against a baseline taken in the same run:
   emulated and many times slower: it is time-boxed to two steps and flagged, not skipped,
   so the number is on record.  The loss of every timed step is compared to fp32 on the
   same weights and batches (``max_rel_loss_diff``).
+  fp32 with ``channels_last`` and with ``torch.compile`` (full run only: the first
+  step compiles for about 2 minutes on 2 cores; ``total_s`` has it) against plain fp32.
 - **ranks**: one process against ``torchrun``-style 2 ranks (gloo) at the same global
   batch, both through ``Trainer.fit``.
 
@@ -71,10 +73,15 @@ def _batches(ds: ClipDataset, batch: int, n: int) -> list[dict[str, torch.Tensor
     return out
 
 
-def _network(amp: str, base: int, batches: list, device: str, steps: int) -> tuple[float, list[float]]:
-    """Median samples/s of ``steps`` timed optimiser steps (after one warm-up) and their losses."""
+def _network(amp: str, base: int, batches: list, device: str, steps: int, **options: bool) -> tuple[float, list[float]]:
+    """Median samples/s of ``steps`` timed optimiser steps (after one warm-up) and their losses.
+
+    ``options`` are :class:`TrainConfig` layout switches (``channels_last``, ``compile``);
+    the warm-up step, which compiles, is not timed.
+    """
     torch.manual_seed(0)
-    trainer = Trainer(E2DepthNet(ModelConfig(base_num_channels=base)), TrainConfig(device=device, amp=amp))
+    config = TrainConfig(device=device, amp=amp, **options)
+    trainer = Trainer(E2DepthNet(ModelConfig(base_num_channels=base)), config)
     trainer.train_step(batches[0])
     times, losses = [], []
     for b in batches[1 : steps + 1]:
@@ -113,7 +120,24 @@ def _precision_results(quick: bool, base: int, seq_len: int, batch: int) -> tupl
                 baseline_name="fp32", ratio=rate / ref,
                 extra={**common, "emulated_bf16": emulated, "max_rel_loss_diff": diff, "steps_timed": n},
             ))  # fmt: skip
+        for name, options in _layouts(quick):
+            start = time.perf_counter()
+            rate, losses = _network("off", base, moved, device, steps, **options)
+            diff = max(abs(a - b) / abs(b) for a, b in zip(losses, ref_losses, strict=False))
+            results.append(Result(
+                SECTION, f"train step fp32 {name} {device} {label}", rate, "samples/s", baseline=ref,
+                baseline_name="fp32", ratio=rate / ref,
+                extra={**common, "max_rel_loss_diff": diff, "total_s": round(time.perf_counter() - start, 1)},
+            ))  # fmt: skip
     return results, cpu_fp32
+
+
+def _layouts(quick: bool) -> list[tuple[str, dict[str, bool]]]:
+    """fp32 variants against plain fp32: channels_last, and torch.compile (minutes of compiling: full run only)."""
+    layouts = [("channels_last", {"channels_last": True})]
+    if not quick:
+        layouts.append(("torch.compile", {"compile": True}))
+    return layouts
 
 
 def _free_port() -> int:

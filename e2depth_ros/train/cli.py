@@ -122,6 +122,10 @@ def build_parser() -> argparse.ArgumentParser:
         default="off",
         help="mixed precision: off (fp32), bf16, fp16 (CUDA, with a grad scaler), auto (by device and CPU features)",
     )
+    opt.add_argument("--channels-last", action="store_true", help="NHWC memory format (measure first: bench train)")
+    opt.add_argument(
+        "--compile", action="store_true", help="torch.compile the network (minutes of compiling before step 1)"
+    )
     opt.add_argument(
         "--dist-timeout", type=float, default=3600.0, help="seconds ranks wait at a barrier for rank 0 (torchrun)"
     )
@@ -364,6 +368,8 @@ def _train(args: argparse.Namespace, argv: list[str], ctx) -> dict:
         device=args.device,
         amp=args.amp,
         workers=args.workers,
+        channels_last=args.channels_last,
+        compile=args.compile,
     )
     datasets = {}
     for p in args.data + (args.val_data or []):

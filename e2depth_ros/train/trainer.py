@@ -78,6 +78,10 @@ class TrainConfig:
     device: str = "cpu"
     amp: str = "off"
     workers: int = 0
+    #: NHWC activations and weights (oneDNN's preferred layout on some CPUs; ``e2depth bench --only train``)
+    channels_last: bool = False
+    #: ``torch.compile`` the per-frame network (inductor); the first step compiles for minutes on a CPU
+    compile: bool = False
 
     def __post_init__(self) -> None:
         if self.steps < 0 or self.batch < 1 or self.tbptt < 0 or self.workers < 0:
@@ -107,14 +111,18 @@ class UnrolledNet(torch.nn.Module):
     arithmetic is the per-frame loop of the plain network.
     """
 
-    def __init__(self, net: E2DepthNet) -> None:
+    def __init__(self, net: E2DepthNet, *, channels_last: bool = False, compile: bool = False) -> None:
         super().__init__()
         self.net = net
+        self.memory_format = torch.channels_last if channels_last else torch.contiguous_format
+        # the compiled wrapper shares the parameters; kept out of the module tree so that
+        # state_dict keys (and DDP's parameter list) stay those of the plain network
+        self.__dict__["_step"] = torch.compile(net) if compile else net
 
     def forward(self, voxels: torch.Tensor, states: list | None = None) -> tuple[torch.Tensor, list]:
         preds = []
         for t in range(voxels.shape[1]):
-            pred, states = self.net(voxels[:, t], states)
+            pred, states = self._step(voxels[:, t].contiguous(memory_format=self.memory_format), states)
             preds.append(pred)
         return torch.stack(preds, dim=1), states
 
@@ -144,7 +152,9 @@ class Trainer:
             torch.backends.cudnn.allow_tf32 = False
             torch.backends.cuda.matmul.allow_tf32 = False
         self.model = model.to(self.device)
-        self.unrolled = UnrolledNet(self.model)
+        if config.channels_last:
+            self.model = self.model.to(memory_format=torch.channels_last)
+        self.unrolled = UnrolledNet(self.model, channels_last=config.channels_last, compile=config.compile)
         self.net: torch.nn.Module = self.unrolled
         if self.dist.distributed:  # broadcasts rank 0's weights: every rank starts from the same ones
             ids = [self.device.index] if self.device.type == "cuda" else None

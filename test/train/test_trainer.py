@@ -140,3 +140,38 @@ def test_bad_train_config() -> None:
         TrainConfig(lr=-1)
     with pytest.raises(ConfigError, match="batch >= 1"):
         TrainConfig(batch=0)
+
+
+def _two_steps(sequence: FrameSequence, config: ModelConfig, **options: bool) -> tuple[list[float], Trainer]:
+    ds = ClipDataset([sequence], seq_len=4, crop=32, scale=1.0)
+    batches = [{k: torch.stack([ds[i][k], ds[i + 1][k]]) for k in ("voxels", "target")} for i in (0, 2)]
+    torch.manual_seed(0)
+    trainer = Trainer(E2DepthNet(config), TrainConfig(lr=1e-2, log_every=0, **options))
+    return [trainer.train_step(b)["loss"] for b in batches], trainer
+
+
+def test_channels_last_trains_like_the_default_layout_and_saves_plain_checkpoints(
+    sequence: FrameSequence, tmp_path: Path
+) -> None:
+    config = ModelConfig(base_num_channels=4)
+    ref, _ = _two_steps(sequence, config)
+    nhwc, trainer = _two_steps(sequence, config, channels_last=True)
+    assert nhwc == pytest.approx(ref, rel=1e-4)  # the second loss follows the first update
+    conv = next(m for m in trainer.model.modules() if isinstance(m, torch.nn.Conv2d) and m.kernel_size != (1, 1))
+    assert conv.weight.is_contiguous(memory_format=torch.channels_last)
+    trainer.save(tmp_path / "nhwc.pt")
+    loaded = load_checkpoint(tmp_path / "nhwc.pt")
+    for a, b in zip(loaded.model.state_dict().values(), trainer.model.state_dict().values(), strict=True):
+        torch.testing.assert_close(a, b)
+
+
+@pytest.mark.slow
+def test_compiled_training_matches_eager_and_keeps_the_plain_state_dict(
+    sequence: FrameSequence, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(tmp_path / "inductor"))
+    config = ModelConfig(base_num_channels=4, num_encoders=1, num_residual_blocks=0)  # short compile, full path
+    ref, _ = _two_steps(sequence, config)
+    compiled, trainer = _two_steps(sequence, config, compile=True)
+    assert compiled == pytest.approx(ref, rel=1e-4)
+    assert list(trainer.unrolled.state_dict()) == [f"net.{k}" for k in trainer.model.state_dict()]
