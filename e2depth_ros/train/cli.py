@@ -104,6 +104,14 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("--steps", type=int, default=1000, help="optimiser steps to run")
     opt.add_argument("--batch", type=int, default=2, help="clips per step (official 20)")
     opt.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate (official 1e-4)")
+    opt.add_argument(
+        "--lr-cosine",
+        type=int,
+        nargs=2,
+        metavar=("A", "B"),
+        help="absolute steps: --lr up to step A, a half cosine down to --lr-min at step B (resume-safe)",
+    )
+    opt.add_argument("--lr-min", type=float, default=0.0, help="learning rate at the end of --lr-cosine")
     opt.add_argument("--grad-weight", type=float, default=0.25, help="weight of the gradient loss (official 0.25)")
     opt.add_argument(
         "--si-lambda",
@@ -354,6 +362,8 @@ def _train(args: argparse.Namespace, argv: list[str], ctx) -> dict:
         steps=args.steps,
         batch=args.batch,
         lr=args.lr,
+        lr_cosine=tuple(args.lr_cosine) if args.lr_cosine else None,
+        lr_min=args.lr_min,
         grad_weight=args.grad_weight,
         si_lambda=args.si_lambda,
         si_reduction=args.si_reduction,

@@ -63,6 +63,10 @@ class TrainConfig:
     steps: int = 1000
     batch: int = 2
     lr: float = 1e-4
+    #: absolute steps (A, B): ``lr`` up to step A, a half cosine down to ``lr_min`` at B, then ``lr_min``.
+    #: Absolute, so a resumed run continues the same curve
+    lr_cosine: tuple[int, int] | None = None
+    lr_min: float = 0.0
     weight_decay: float = 0.0
     grad_weight: float = 0.25
     si_lambda: float = 1.0
@@ -93,6 +97,19 @@ class TrainConfig:
         if not (self.lr > 0 and math.isfinite(self.lr)):
             msg = f"learning rate must be positive, got {self.lr}"
             raise ConfigError(msg)
+        if self.lr_cosine is not None:
+            a, b = self.lr_cosine
+            if not 0 <= a < b or not 0 <= self.lr_min <= self.lr:
+                msg = f"lr_cosine needs 0 <= A < B and 0 <= lr_min <= lr, got {self.lr_cosine}, lr_min {self.lr_min}"
+                raise ConfigError(msg)
+
+    def lr_at(self, step: int) -> float:
+        """The learning rate of optimiser step ``step`` (1-based, as logged)."""
+        if self.lr_cosine is None:
+            return self.lr
+        a, b = self.lr_cosine
+        done = min(max(step - a, 0) / (b - a), 1.0)
+        return self.lr_min + 0.5 * (self.lr - self.lr_min) * (1.0 + math.cos(math.pi * done))
 
 
 def detach_states(states: object) -> object:
@@ -220,6 +237,8 @@ class Trainer:
         """One optimiser step on a batch of clips; returns the loss terms (the mean over ranks)."""
         self.net.train()
         self.optimizer.zero_grad(set_to_none=True)
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.config.lr_at(self.step + 1)
         blocking = self.device.type != "cuda"
         voxels = batch["voxels"].to(self.device, non_blocking=not blocking)
         target = batch["target"].to(self.device, non_blocking=not blocking)
@@ -465,7 +484,7 @@ class Trainer:
                 raise ConfigError(msg)
         self.optimizer.load_state_dict(state["optimizer"])
         for group in self.optimizer.param_groups:  # the configured learning rate wins over the saved one
-            group["lr"] = self.config.lr
+            group["lr"] = self.config.lr_at(int(state["step"]) + 1)
         self.step = int(state["step"])
         self.amp.load_state_dict(state.get("scaler"))
         if state.get("best"):

@@ -175,3 +175,23 @@ def test_compiled_training_matches_eager_and_keeps_the_plain_state_dict(
     compiled, trainer = _two_steps(sequence, config, compile=True)
     assert compiled == pytest.approx(ref, rel=1e-4)
     assert list(trainer.unrolled.state_dict()) == [f"net.{k}" for k in trainer.model.state_dict()]
+
+
+def test_cosine_learning_rate_follows_absolute_steps_across_a_resume(sequence: FrameSequence, tmp_path: Path) -> None:
+    config = TrainConfig(lr=1e-3, lr_cosine=(2, 6), lr_min=1e-5, log_every=0)
+    assert [config.lr_at(s) for s in (1, 2)] == [1e-3, 1e-3]
+    assert config.lr_at(4) == pytest.approx((1e-3 + 1e-5) / 2)
+    assert config.lr_at(6) == pytest.approx(1e-5) and config.lr_at(60) == pytest.approx(1e-5)
+    assert config.lr_at(3) > config.lr_at(4) > config.lr_at(5)
+    ds = ClipDataset([sequence], seq_len=4, crop=32, scale=1.0)
+    batch = {k: torch.stack([ds[0][k], ds[1][k]]) for k in ("voxels", "target")}
+    trainer = Trainer(E2DepthNet(ModelConfig(base_num_channels=4)), config, out_dir=tmp_path)
+    for _ in range(3):
+        trainer.train_step(batch)
+    assert trainer.optimizer.param_groups[0]["lr"] == pytest.approx(config.lr_at(3))
+    trainer.save(tmp_path / "step3.pt")
+    again = Trainer(load_checkpoint(tmp_path / "step3.pt").model, config)
+    assert again.load_optimizer(tmp_path / "step3.pt") and again.step == 3
+    assert again.optimizer.param_groups[0]["lr"] == pytest.approx(config.lr_at(4))
+    with pytest.raises(ConfigError, match="lr_cosine needs 0 <= A < B"):
+        TrainConfig(lr_cosine=(5, 5))
