@@ -39,6 +39,19 @@ datasets:
     lighting: random
     camera_height: [1.0, 2.4]
     variety: true
+  # half-resolution scenes for training round 4 (canonical f = 64 px, below both geometries, so a
+  # 173 x 130 render at f ~ 100 px feeds the network as much detail as a 346 x 260 one, at a quarter
+  # of the rendering): `e2depth simulate --config params/sim_dataset.yaml --out data/sim_v2 --datasets half_b`
+  half_b:
+    seed: 2030
+    sequences: 24
+    seconds: 8
+    width: 173
+    height: 130
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: true
   # held-out test sequences at the DAVIS346 geometry, one per lighting condition, as mcap bags for
   # `e2depth replay` (each is a one-sequence dataset: its single sequence sits in train/)
   test346_day:
