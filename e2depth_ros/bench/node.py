@@ -11,7 +11,7 @@ them alike):
   configurations set ``focal_px: 223`` (what an MVSEC camera_info gives), so the network
   runs in the model's canonical camera as it would on a DAVIS346;
 - ``shipped``: the shipped checkpoint with the ``params/davis346.yaml``
-  performance settings (``precision: auto``, ``num_threads: 1``);
+  performance settings (``precision: auto``, ``num_threads: 0``: threads by precision);
 - ``official``: random weights of the official size (base 32) at the precision
   chosen by :func:`official_precision` (``E2DEPTH_BENCH_PRECISION`` overrides it).
 
@@ -96,7 +96,11 @@ def official_precision(device: str) -> str:
     chosen = os.environ.get("E2DEPTH_BENCH_PRECISION")
     if chosen:
         return resolve_precision(chosen, device)
-    if device == "cpu" and "int8-compile" in BACKENDS and int8_available():
+    from e2depth_ros.model.precision import cpu_has_native_bf16
+
+    # int8-compile keeps bf16 around its int8 gates: without native bf16 it is emulated (and compiles
+    # for many minutes), so such a CPU runs the auto rule's fp32
+    if device == "cpu" and "int8-compile" in BACKENDS and int8_available() and cpu_has_native_bf16():
         return "int8-compile"
     return resolve_precision(AUTO, device)
 
@@ -105,7 +109,7 @@ def setups(device: str) -> list[NodeSetup]:
     """The configurations :func:`run` measures (see the module docstring)."""
     return [
         NodeSetup("shipped", {"precision": "fp32", "focal_px": DAVIS346_FOCAL_PX}),
-        NodeSetup("shipped", {"precision": "auto", "num_threads": "1", "focal_px": DAVIS346_FOCAL_PX}),
+        NodeSetup("shipped", {"precision": "auto", "num_threads": "0", "focal_px": DAVIS346_FOCAL_PX}),
         NodeSetup("official", {"precision": official_precision(device), "num_threads": "1"}, official_size=True),
     ]
 

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from e2depth_ros.errors import CheckpointError, ConfigError
-from e2depth_ros.model.precision import AUTO, resolve_precision
+from e2depth_ros.model.precision import AUTO, resolve_precision, resolve_threads
 from e2depth_ros.model.shipped import shipped_checkpoint
 
 if TYPE_CHECKING:
@@ -56,8 +56,6 @@ def load_model(cfg: NodeConfig, logger: RcutilsLogger) -> tuple[DepthEstimator, 
     from e2depth_ros.model import DepthEstimator, E2DepthNet, ModelConfig, load_checkpoint
     from e2depth_ros.model.checkpoint import state_dict_sha256
 
-    if cfg.num_threads:
-        torch.set_num_threads(cfg.num_threads)
     encoding = DepthEncoding(cfg.max_depth, cfg.alpha)
     path = Path(cfg.checkpoint).expanduser() if cfg.checkpoint else shipped_checkpoint()
     camera = None
@@ -95,6 +93,11 @@ def load_model(cfg: NodeConfig, logger: RcutilsLogger) -> tuple[DepthEstimator, 
     precision = resolve_precision(cfg.precision, cfg.device)
     if cfg.precision == AUTO:
         logger.info(f"precision auto: running {precision} on {cfg.device}")
+    threads = resolve_threads(cfg.num_threads, precision, cfg.device)
+    if threads is not None:
+        torch.set_num_threads(threads)
+    if not cfg.num_threads:
+        logger.info(f"num_threads 0: {threads or torch.get_num_threads()} torch thread(s) for {precision}")
     estimator = DepthEstimator(model, device=cfg.device, precision=precision, encoding=encoding, camera=camera)
     identity = ModelIdentity(
         file=str(path.resolve()) if path is not None else "",

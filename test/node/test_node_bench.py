@@ -31,13 +31,23 @@ def test_official_precision_default_is_a_fast_path(monkeypatch):
     assert bench_node.official_precision("cuda") == "fp32"
 
 
+@pytest.mark.parametrize(("native_bf16", "expected"), [(False, "fp32"), (True, "int8-compile")])
+def test_official_precision_never_picks_an_emulated_bf16_path(monkeypatch, native_bf16, expected):
+    from e2depth_ros.model import fast, precision
+
+    monkeypatch.delenv("E2DEPTH_BENCH_PRECISION", raising=False)
+    monkeypatch.setattr(precision, "cpu_has_native_bf16", lambda: native_bf16)
+    monkeypatch.setattr(fast, "int8_available", lambda: True)
+    assert bench_node.official_precision("cpu") == expected
+
+
 def test_setups_compare_the_reference_with_the_shipped_settings(monkeypatch):
     monkeypatch.delenv("E2DEPTH_BENCH_PRECISION", raising=False)
     setups = bench_node.setups("cpu")
     assert [s.label for s in setups] == ["shipped", "shipped", "official"]
     davis = {"focal_px": bench_node.DAVIS346_FOCAL_PX}  # the shipped model runs in its canonical camera
     assert setups[0].params == {"precision": "fp32", **davis} and not setups[0].official_size
-    assert setups[1].params == {"precision": "auto", "num_threads": "1", **davis}
+    assert setups[1].params == {"precision": "auto", "num_threads": "0", **davis}
     assert setups[2].official_size and setups[2].params["precision"] in PRECISION_CHOICES
 
 

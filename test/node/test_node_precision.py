@@ -13,7 +13,7 @@ from rclpy.node import Node
 from e2depth_ros.errors import ConfigError
 from e2depth_ros.model import precision
 from e2depth_ros.model.backends import BACKENDS
-from e2depth_ros.model.precision import AUTO, PRECISION_CHOICES, resolve_precision
+from e2depth_ros.model.precision import AUTO, PRECISION_CHOICES, resolve_precision, resolve_threads
 from e2depth_ros.node.model_loading import load_estimator
 from e2depth_ros.node.parameters import read_config
 
@@ -62,6 +62,34 @@ def test_auto_on_cuda_is_the_fp32_reference(monkeypatch):
 def test_auto_never_picks_int8():
     assert resolve_precision(AUTO, "cpu") in ("bf16-compile", "fp32")
     assert isinstance(precision.cpu_has_native_bf16(), bool)
+
+
+@pytest.mark.parametrize(
+    ("num_threads", "path", "device", "expected"),
+    [
+        (0, "fp32", "cpu", None),  # compute-bound: torch's default, every core
+        (0, "fp32-compile", "cpu", None),
+        (0, "bf16-compile", "cpu", 1),
+        (0, "int8-compile", "cpu", 1),
+        (0, "bf16-compile", "cuda:0", None),
+        (3, "bf16-compile", "cpu", 3),  # an explicit count always wins
+        (1, "fp32", "cpu", 1),
+    ],
+)
+def test_threads_follow_the_resolved_path_unless_set(num_threads, path, device, expected):
+    assert resolve_threads(num_threads, path, device) == expected
+
+
+def test_load_estimator_sets_the_threads_of_the_path(monkeypatch, node_config, tiny_checkpoint):
+    import torch
+
+    calls = []
+    monkeypatch.setattr(torch, "set_num_threads", calls.append)
+    load_estimator(replace(node_config("precision:=fp32"), checkpoint=str(tiny_checkpoint)), logging.getLogger("t"))
+    assert calls == []  # fp32 keeps torch's default
+    monkeypatch.setattr(precision, "cpu_has_native_bf16", lambda: False)
+    load_estimator(replace(node_config("num_threads:=2"), checkpoint=str(tiny_checkpoint)), logging.getLogger("t"))
+    assert calls == [2]
 
 
 def test_the_parameter_accepts_auto_and_keeps_fp32_as_default(node_config):
