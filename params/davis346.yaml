@@ -7,7 +7,7 @@ depth_node:
     checkpoint: ""                  # empty = the shipped model in models/
     device: cpu                     # cpu, cuda, cuda:N
     precision: auto                 # bf16-compile on CPUs with native bf16, else fp32; see docs/node.md
-    num_threads: 1                  # one torch thread: 2 threads on 2 shared cores were slower (docs/node.md)
+    num_threads: 0                  # by precision: fp32 takes every core, compiled bf16/int8 one (docs/node.md)
     events_topic: /davis/left/events
     events_type: auto
     reliability: best_effort        # both drivers publish best-effort; a reliable subscriber would get nothing
@@ -25,7 +25,8 @@ depth_node:
     publish_color: true
     stats_period_s: 5.0
     # canonical camera (docs/camera.md): the network runs in the shipped model's training camera
-    # (f = 100 px: a 346 x 260 DAVIS at f = 223 px runs at 155 x 116, 4.5x fewer pixels) once the
+    # (f = 64 px: a 346 x 260 DAVIS at f = 223 px runs at 99 x 75, padded 104 x 80, 1.9 GFLOP a step,
+    # which one AVX2 core does inside a 50 ms window) once the
     # focal length is known: from the camera_info next to the events (MVSEC, libcaer_driver with a
     # calibration), or set focal_px for a camera that publishes none
     canonical_camera: auto

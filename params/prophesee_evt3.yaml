@@ -8,7 +8,7 @@ depth_node:
     # bf16-compile on CPUs with native bf16, else fp32 (docs/node.md); with width 0 the first window
     # of each sensor size compiles (seconds; cached on disk afterwards)
     precision: auto
-    num_threads: 1                  # one torch thread: 2 threads on 2 shared cores were slower (docs/node.md)
+    num_threads: 0                  # by precision: fp32 takes every core, compiled bf16/int8 one (docs/node.md)
     events_topic: /event_camera/events
     events_type: event_camera_msgs/msg/EventPacket
     reliability: best_effort

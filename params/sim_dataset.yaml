@@ -1,4 +1,4 @@
-# Training set of the shipped model: `e2depth simulate --config params/sim_dataset.yaml --out data/sim_v2`
+# Training set of the shipped model (davis346 + half + half_b): `e2depth simulate --config params/sim_dataset.yaml --out data/sim_v2`
 # One entry per dataset, written to OUT/<name>/ with its own train/val/test split (10 % / 10 % of
 # the sequences). Keys are `e2depth simulate` options (`_` for `-`); `true` is a flag.
 # Every dataset has its own seed: sequence i of a dataset is SeedSequence([seed, i]), so two
@@ -26,8 +26,8 @@ datasets:
     lighting: random
     camera_height: [1.0, 2.4]
     variety: true
-  # more DAVIS346-geometry scenes for the next training round (the shipped model did not see them: 16
-  # training sequences are too few to tell model limits from data limits); add it to existing data with
+  # more DAVIS346-geometry scenes for a later round (not generated yet; the shipped model did not see
+  # them); add it to existing data with
   # `e2depth simulate --config params/sim_dataset.yaml --out data/sim_v2 --datasets davis346_b`
   davis346_b:
     seed: 2029
