@@ -52,6 +52,18 @@ datasets:
     lighting: random
     camera_height: [1.0, 2.4]
     variety: true
+  # 24 more of the same for the next round (generated, not trained on yet): e2depth_sim_v3's
+  # validation still improved when half_b was added (models/e2depth_sim_v3.md, "How much data")
+  half_c:
+    seed: 2031
+    sequences: 24
+    seconds: 8
+    width: 173
+    height: 130
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: true
   # held-out test sequences at the DAVIS346 geometry, one per lighting condition, as mcap bags for
   # `e2depth replay` (each is a one-sequence dataset: its single sequence sits in train/)
   test346_day:
