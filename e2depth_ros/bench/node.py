@@ -84,20 +84,18 @@ def official_precision(device: str) -> str:
     """The precision the ``official`` configuration runs: the fastest accurate path available here.
 
     ``E2DEPTH_BENCH_PRECISION`` wins when set.  Otherwise, on a CPU, ``int8-compile``
-    where oneDNN int8 exists (the fastest path of ``e2depth bench --only model``;
+    where oneDNN int8 and native bf16 exist (the fastest path of ``e2depth bench --only model``;
     its accuracy caveat concerns trained weights, and these are random), else the
     node's ``auto`` rule (:func:`e2depth_ros.model.precision.resolve_precision`).
     Paths with calibrated int8 scales are not candidates: the node does not calibrate.
     """
     from e2depth_ros.model.backends import BACKENDS
     from e2depth_ros.model.fast import int8_available
-    from e2depth_ros.model.precision import AUTO, resolve_precision
+    from e2depth_ros.model.precision import AUTO, cpu_has_native_bf16, resolve_precision
 
     chosen = os.environ.get("E2DEPTH_BENCH_PRECISION")
     if chosen:
         return resolve_precision(chosen, device)
-    from e2depth_ros.model.precision import cpu_has_native_bf16
-
     # int8-compile keeps bf16 around its int8 gates: without native bf16 it is emulated (and compiles
     # for many minutes), so such a CPU runs the auto rule's fp32
     if device == "cpu" and "int8-compile" in BACKENDS and int8_available() and cpu_has_native_bf16():

@@ -93,6 +93,11 @@ def _network(amp: str, base: int, batches: list, device: str, steps: int, **opti
     return batches[0]["voxels"].shape[0] / float(np.median(times)), losses
 
 
+def _max_rel_diff(losses: list[float], ref_losses: list[float]) -> float:
+    """Largest relative difference of the timed steps' losses to fp32's (a time-boxed run has fewer)."""
+    return max(abs(a - b) / abs(b) for a, b in zip(losses, ref_losses, strict=False))
+
+
 def _precision_results(quick: bool, base: int, seq_len: int, batch: int) -> tuple[list[Result], float]:
     from e2depth_ros.model.precision import cpu_has_native_bf16
 
@@ -114,7 +119,7 @@ def _precision_results(quick: bool, base: int, seq_len: int, batch: int) -> tupl
             if emulated:
                 log.warning("bench train: no native bf16 on this CPU: timing emulated bf16 on %d steps only", n)
             rate, losses = _network(amp, base, moved[: n + 1], device, n)
-            diff = max(abs(a - b) / abs(b) for a, b in zip(losses, ref_losses, strict=False))
+            diff = _max_rel_diff(losses, ref_losses)
             results.append(Result(
                 SECTION, f"train step {amp} autocast {device} {label}", rate, "samples/s", baseline=ref,
                 baseline_name="fp32", ratio=rate / ref,
@@ -123,7 +128,7 @@ def _precision_results(quick: bool, base: int, seq_len: int, batch: int) -> tupl
         for name, options in _layouts(quick):
             start = time.perf_counter()
             rate, losses = _network("off", base, moved, device, steps, **options)
-            diff = max(abs(a - b) / abs(b) for a, b in zip(losses, ref_losses, strict=False))
+            diff = _max_rel_diff(losses, ref_losses)
             results.append(Result(
                 SECTION, f"train step fp32 {name} {device} {label}", rate, "samples/s", baseline=ref,
                 baseline_name="fp32", ratio=rate / ref,
