@@ -64,6 +64,18 @@ datasets:
     lighting: random
     camera_height: [1.0, 2.4]
     variety: true
+  # the widened world (variety 2): cross streets, highways, right turns at intersections, crawling and
+  # long stops, for the round after half_c: `... --datasets half_d`
+  half_d:
+    seed: 2032
+    sequences: 24
+    seconds: 8
+    width: 173
+    height: 130
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
   # held-out test sequences at the DAVIS346 geometry, one per lighting condition, as mcap bags for
   # `e2depth replay` (each is a one-sequence dataset: its single sequence sits in train/)
   test346_day:

@@ -108,8 +108,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--variety",
-        action="store_true",
-        help="wider draws: heading wiggle, camera pitch, hot pixels, refractory spread, threshold drift",
+        type=int,
+        nargs="?",
+        const=1,
+        default=0,
+        choices=(0, 1, 2),
+        help="1 (the bare flag): wider draws (heading wiggle, camera pitch, hot pixels, refractory spread, "
+        "threshold drift); 2: also cross streets, highways, right turns, crawling and long stops",
     )
     p.add_argument(
         "--contrast",
@@ -158,6 +163,7 @@ def _specs(args: argparse.Namespace) -> list[SequenceSpec]:
         lighting=args.lighting,
         layout=args.layout,
         camera_height_m=tuple(args.camera_height),
+        variety=args.variety,
     )
     return [
         SequenceSpec(

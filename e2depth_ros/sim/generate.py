@@ -12,14 +12,24 @@ import logging
 import math
 import multiprocessing as mp
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
 from e2depth_ros.errors import ConfigError
 from e2depth_ros.sim.esim import EventModelConfig, EventSimulator, log_intensity
 from e2depth_ros.sim.render import MAX_DEPTH_M, SKY, Renderer
-from e2depth_ros.sim.scene import Camera, Scene, SceneConfig, Trajectory, make_scene, make_trajectory
+from e2depth_ros.sim.scene import (
+    LAYOUTS,
+    Camera,
+    Scene,
+    SceneConfig,
+    Trajectory,
+    clear_path,
+    make_scene,
+    make_trajectory,
+    right_turn,
+)
 from e2depth_ros.types import EventBatch
 
 __all__ = ["EPOCH_NS", "SequenceSpec", "SimulatedSequence", "build_world", "image_motion", "simulate_sequence"]
@@ -38,9 +48,12 @@ class SequenceSpec:
     """Everything that determines one sequence (with ``seed`` and ``index``, the output is fixed).
 
     ``focal_px`` None draws f ~ U(190, 230) px scaled to ``width`` / 346; ``contrast`` None
-    draws C+ ~ U(0.15, 0.45) and C- = C+ * U(0.8, 1.25) per sequence.  ``variety`` adds the
+    draws C+ ~ U(0.15, 0.45) and C- = C+ * U(0.8, 1.25) per sequence.  ``variety`` 1 adds the
     wider draws (heading wiggle up to 9 deg, camera pitch -4..4 deg, hot pixels, per-pixel
-    refractory spread, threshold drift); off, a sequence is drawn as before those existed.
+    refractory spread, threshold drift); 2 adds to those a wider world: cross streets, highways
+    (15-30 m/s, no stops), a right turn at an intersection in reach in 70 % of the sequences,
+    and in town crawling and stops of up to 6 s.  Each level draws the lower levels' sequences
+    exactly as before it existed.
     """
 
     index: int
@@ -62,7 +75,7 @@ class SequenceSpec:
     min_substeps: int = 20
     max_substeps: int = 60
     supersample: int = 1
-    variety: bool = False
+    variety: int = 0
 
     def __post_init__(self) -> None:
         if not self.seconds > 0:
@@ -79,6 +92,8 @@ class SequenceSpec:
             raise ConfigError(f"motion_percentile must be within [50, 100], got {self.motion_percentile}")
         if self.supersample not in (1, 2, 3, 4):
             raise ConfigError(f"supersample must be 1..4, got {self.supersample}")
+        if int(self.variety) not in (0, 1, 2):
+            raise ConfigError(f"variety must be 0, 1 or 2, got {self.variety!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -202,15 +217,25 @@ def build_world(spec: SequenceSpec) -> tuple[Scene, Camera, Trajectory, EventMod
     scene_rng, traj_rng, param_rng, event_rng = (
         np.random.default_rng(s) for s in np.random.SeedSequence([spec.seed, spec.index]).spawn(4)
     )
-    length = spec.speed_range[1] * (spec.seconds + 1.0) + 40.0
-    scene_cfg = spec.scene if spec.scene.length_m >= length else _with_length(spec.scene, length)
+    top = spec.speed_range[1]
+    if spec.variety >= 2:  # a highway drawn for the sequence drives at its own speeds
+        top = max(top, *(lay["speed"][1] for lay in LAYOUTS.values() if "speed" in lay))
+    length = top * (spec.seconds + 1.0) + 40.0
+    scene_cfg = replace(spec.scene, variety=int(spec.variety), length_m=max(spec.scene.length_m, length))
     scene = make_scene(scene_rng, scene_cfg)
     turns = {}
     if spec.variety:
         turns = {"yaw_deg": float(traj_rng.uniform(2.0, 9.0)), "pitch_bias_deg": float(traj_rng.uniform(-4.0, 4.0))}
-    traj = make_trajectory(
-        traj_rng, spec.seconds, spec.speed_range, spec.stops, scene.road_half_width, spec.rotations, **turns
-    )
+    speed, stops = spec.speed_range, spec.stops
+    if spec.variety >= 2:  # crawling in town; a highway keeps its own speeds
+        layout = LAYOUTS[scene.layout]
+        turns["slow"] = "speed" not in layout
+        speed, stops = layout.get("speed", speed), layout.get("stops", stops)
+    traj = make_trajectory(traj_rng, spec.seconds, speed, stops, scene.road_half_width, spec.rotations, **turns)
+    if spec.variety >= 2:
+        if traj_rng.random() < 0.7:
+            traj = right_turn(traj_rng, traj, scene, spec.seconds)
+        scene = clear_path(scene, traj, spec.seconds)
     cam, ev_cfg = _draw_parameters(spec, param_rng, scene)
     return scene, cam, traj, ev_cfg, event_rng
 
@@ -275,13 +300,12 @@ def simulate_sequence(
         "mean_speed_mps": float(traj.arc_length(spec.seconds) / spec.seconds),
         "camera_height_m": scene.ground_y,
         "camera_pitch_bias_deg": math.degrees(traj.pitch_bias),
+        "variety": int(spec.variety),
+        "cross_streets": int(scene.cross_z.size),
+        "right_turn_at_m": traj.turn_s if math.isfinite(traj.turn_s) else None,
         "num_events": len(events),
     }
     return SimulatedSequence(events, np.stack(depths), base_ns + stamps_us * 1000, meta)
-
-
-def _with_length(cfg: SceneConfig, length: float) -> SceneConfig:
-    return SceneConfig(**{**asdict(cfg), "length_m": length})
 
 
 def _render_all(scene, cam, traj, supersample, tasks, workers) -> Iterator[tuple[np.ndarray, np.ndarray | None]]:

@@ -95,10 +95,10 @@ class Renderer:
             windows, zmin = self._box_windows(bmin, bmax, pos, rot)
             lo = (bmin - pos).astype(np.float32)
             hi = (bmax - pos).astype(np.float32)
-            for i in np.argsort(zmin, kind="stable"):
+            order = np.argsort(zmin, kind="stable")
+            on_screen = (windows[:, 1] > windows[:, 0]) & (windows[:, 3] > windows[:, 2])
+            for i in order[on_screen[order]]:
                 v0, v1, u0, u1 = windows[i]
-                if v1 <= v0 or u1 <= u0:
-                    continue
                 tsub = tbuf[v0:v1, u0:u1]
                 if tsub.max() < zmin[i]:
                     continue
@@ -152,7 +152,7 @@ class Renderer:
             box_mat = sc.box_material[oi]
         else:
             u, v, box_mat = p[:, 0], p[:, 2], 0
-        road = np.abs(p[:, 0]) < sc.road_half_width
+        road = sc.on_road(p[:, 0], p[:, 2])
         mat = np.where(ground, np.where(road, MATERIALS["asphalt"], MATERIALS["sidewalk"]), box_mat)
         d_ax = np.where(ax == 0, dd[:, 0], np.where(ax == 1, dd[:, 1], dd[:, 2]))
         n2 = norm2[sel]
@@ -183,6 +183,9 @@ class Renderer:
         zm = np.mod(z, 10.0)
         dash = overlap(zm, fz, 0.0, 4.0) + overlap(zm, fz, 10.0, 14.0) + overlap(zm, fz, -10.0, -6.0)
         cov = cov * np.where(fz > 5.0, 0.4, np.minimum(dash, 1.0))
-        cov += overlap(x, fx, edge - 0.1, edge + 0.1) + overlap(x, fx, -edge - 0.1, -edge + 0.1)
+        edges = overlap(x, fx, edge - 0.1, edge + 0.1) + overlap(x, fx, -edge - 0.1, -edge + 0.1)
+        for zc, w in zip(self.scene.cross_z.tolist(), self.scene.cross_half_width.tolist(), strict=True):
+            edges = edges * (1.0 - overlap(z, fz, zc - w, zc + w))  # no kerb line across a side street
+        cov += edges
         cov = np.minimum(cov, 1.0).astype(np.float32)
         return albedo * (1.0 - cov) + 0.85 * cov

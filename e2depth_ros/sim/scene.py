@@ -4,13 +4,15 @@ World frame: X right, Y *down*, Z forward along the street (so the camera's
 optical frame equals the world frame at zero yaw/pitch/roll); the ground is the
 plane ``Y = ground_y`` (> 0, the camera height), distances in metres, time in s.
 Everything above the ground is an axis-aligned box (buildings, parked and
-moving cars, poles); what no ray hits is sky at infinity.
+moving cars, poles); what no ray hits is sky at infinity.  ``SceneConfig.variety``
+2 widens the world: cross streets (intersections with cross traffic and buildings
+down the side street), a highway layout, and right turns into a cross street.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -25,8 +27,10 @@ __all__ = [
     "SceneConfig",
     "Trajectory",
     "camera_from_hfov",
+    "clear_path",
     "make_scene",
     "make_trajectory",
+    "right_turn",
 ]
 
 #: lighting preset -> (global gain range, shot-noise rate range in Hz/px)
@@ -80,8 +84,32 @@ LAYOUTS: dict[str, dict] = {
         "people": (0.0, 4.0),
         "moving": (0, 4),
     },
+    # drawn only with variety 2; "speed" overrides the sequence's ego speed range, "stops" its stops
+    "highway": {
+        "road": (9.0, 14.0),
+        "sidewalk": (2.0, 5.0),
+        "setback": None,
+        "parked": 0.0,
+        "rows": 0,
+        "trees": (0.0, 3.0),
+        "people": (0.0, 0.0),
+        "moving": (3, 10),
+        "speed": (15.0, 30.0),
+        "stops": False,
+    },
 }
+#: the ego lane's offset from the road centre, as a fraction of the road half width (right-hand traffic)
+TRAJECTORY_LANE = 0.4
 LAYOUT_P = {"street": 0.4, "alley": 0.15, "avenue": 0.2, "open": 0.25}
+#: layout draw of variety 2 (the highway joins)
+LAYOUT_P_WIDE = {"street": 0.3, "alley": 0.15, "avenue": 0.2, "open": 0.2, "highway": 0.15}
+#: cross streets (variety 2): layout -> (block length range (m), cross-street half width range (m)); the
+#: first one is 15-50 m ahead, within reach of most sequences
+CROSS_STREETS: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {
+    "street": ((30.0, 100.0), (4.0, 7.0)),
+    "alley": ((25.0, 80.0), (2.5, 4.0)),
+    "avenue": ((40.0, 150.0), (5.0, 9.0)),
+}
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,6 +159,7 @@ class SceneConfig:
     lighting: str = "random"
     layout: str = "street"
     camera_height_m: tuple[float, float] = (1.2, 1.8)
+    variety: int = 0
 
     def __post_init__(self) -> None:
         if self.lighting not in {"random", *LIGHTING}:
@@ -138,6 +167,12 @@ class SceneConfig:
             raise ConfigError(msg)
         if self.layout not in {"random", *LAYOUTS}:
             msg = f"layout must be random|{'|'.join(LAYOUTS)}, got {self.layout!r}"
+            raise ConfigError(msg)
+        if self.layout == "highway" and self.variety < 2:
+            msg = "layout highway needs variety 2"
+            raise ConfigError(msg)
+        if int(self.variety) not in (0, 1, 2):
+            msg = f"variety must be 0, 1 or 2, got {self.variety!r}"
             raise ConfigError(msg)
         lo, hi = self.camera_height_m
         if not 0.5 <= lo <= hi <= 4.0:
@@ -167,11 +202,34 @@ class Scene:
     lighting: str
     shot_noise_hz: float
     textures: TextureBank = field(repr=False)
+    #: cross streets: centre Z (m) and half width of each (asphalt across the whole X range)
+    cross_z: np.ndarray = field(default_factory=lambda: np.empty(0))
+    cross_half_width: np.ndarray = field(default_factory=lambda: np.empty(0))
+    #: sidewalk width of the main road (m)
+    sidewalk: float = 0.0
 
     def boxes_at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Box corners (N, 3) at time ``t_s``."""
         off = self.box_vel * t_s
         return self.box_min + off, self.box_max + off
+
+    def on_road(self, x: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Whether ground points are asphalt: the main road or a cross street."""
+        road = np.abs(x) < self.road_half_width
+        for zc, w in zip(self.cross_z.tolist(), self.cross_half_width.tolist(), strict=True):
+            road |= np.abs(z - zc) < w
+        return road
+
+    def keep_boxes(self, keep: np.ndarray) -> Scene:
+        """The scene with only the boxes where ``keep`` is true."""
+        return replace(
+            self,
+            box_min=self.box_min[keep],
+            box_max=self.box_max[keep],
+            box_vel=self.box_vel[keep],
+            box_material=self.box_material[keep],
+            box_gain=self.box_gain[keep],
+        )
 
 
 def _street_side(
@@ -250,26 +308,20 @@ def _people(
     return boxes, vels
 
 
-def make_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
-    """Random street of one layout: road, sidewalks, buildings, parked/moving cars, poles, trees, people."""
-    layout = config.layout
-    if layout == "random":
-        layout = str(rng.choice(list(LAYOUT_P), p=list(LAYOUT_P.values())))
+def _urban(
+    rng: np.random.Generator, layout: str, road: float, sidewalk: float, config: SceneConfig, g: float
+) -> tuple[list[tuple], list[tuple]]:
+    """Boxes and velocities of a street-like layout: buildings, parked/moving cars, poles, trees, people."""
     spec = LAYOUTS[layout]
-    ground_y = rng.uniform(*config.camera_height_m)
-    road = rng.uniform(*spec["road"])
-    sidewalk = rng.uniform(*spec["sidewalk"])
     boxes: list[tuple] = []
-    vels: list[tuple] = []
-    g = ground_y
     if config.buildings and spec["setback"] is not None:
         for side in (-1, 1):
-            boxes += _street_side(rng, side, road + sidewalk, config.length_m, ground_y, spec["setback"])
+            boxes += _street_side(rng, side, road + sidewalk, config.length_m, g, spec["setback"])
     elif config.buildings:  # open layouts: a far skyline, or nothing
         for side in (-1, 1):
             if rng.random() < 0.6:
                 far = road + sidewalk + rng.uniform(25.0, 60.0)
-                boxes += _street_side(rng, side, far, config.length_m, ground_y, (0.0, 15.0))
+                boxes += _street_side(rng, side, far, config.length_m, g, (0.0, 15.0))
     car = MATERIALS["car"]
     for side in (-1, 1):
         parked = config.parked_cars_per_100m * spec["parked"]
@@ -307,6 +359,141 @@ def make_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
         h = rng.uniform(1.3, 1.8)
         boxes.append(((lane_x - 0.9, g - h, z0), (lane_x + 0.9, g, z0 + 4.5), car))
         vels.append((0.0, 0.0, speed))
+    return boxes, vels
+
+
+def _vehicle(rng: np.random.Generator, x: float, z: float, g: float, along_x: int = 0) -> tuple:
+    """A car (or, one time in four, a truck) centred on ``x`` from ``z`` on; ``along_x`` +-1 turns it to
+    lie centred on ``z`` from ``x`` on in that direction of X."""
+    if rng.random() < 0.25:
+        half, h, ln = 1.25, rng.uniform(3.2, 4.0), rng.uniform(8.0, 16.0)
+    else:
+        half, h, ln = 0.9, rng.uniform(1.3, 1.8), rng.uniform(3.8, 5.0)
+    if along_x:
+        xs = sorted((x, x + along_x * ln))
+        return ((xs[0], g - h, z - half), (xs[1], g, z + half), MATERIALS["car"])
+    return ((x - half, g - h, z), (x + half, g, z + ln), MATERIALS["car"])
+
+
+def _highway(
+    rng: np.random.Generator, road: float, shoulder: float, config: SceneConfig, g: float, lane_x: float
+) -> tuple[list[tuple], list[tuple]]:
+    """A divided highway: guardrails, a concrete median, noise walls or a far skyline, light poles,
+    bridges overhead, and fast traffic in every lane but the ego's (``lane_x``)."""
+    z0, z1 = -10.0, config.length_m + 60.0
+    pole, concrete = MATERIALS["pole"], MATERIALS["sidewalk"]
+    boxes: list[tuple] = [((-0.3, g - 0.9, z0), (0.3, g, z1), concrete)]
+    for side in (-1, 1):
+        x = side * (road + 0.4)
+        boxes.append(((x - 0.15, g - 0.75, z0), (x + 0.15, g, z1), pole))
+        if config.buildings and rng.random() < 0.4:
+            x = side * (road + shoulder + rng.uniform(0.5, 6.0))
+            xs = sorted((x, x + side * 0.4))
+            boxes.append(((xs[0], g - rng.uniform(2.5, 5.0), z0), (xs[1], g, z1), MATERIALS["facade_panels"]))
+        elif config.buildings and rng.random() < 0.6:
+            far = road + shoulder + rng.uniform(30.0, 80.0)
+            boxes += _street_side(rng, side, far, config.length_m, g, (0.0, 20.0))
+        if config.trees:
+            boxes += _trees(rng, side, side * (road + shoulder + 1.5), config.length_m, g, rng.uniform(0.0, 3.0))
+        for z in np.sort(rng.uniform(z0, z1, rng.poisson(2.0 * config.length_m / 100.0))):
+            x = side * (road + 0.9)
+            boxes.append(((x - 0.12, g - rng.uniform(8.0, 11.0), z - 0.12), (x + 0.12, g, z + 0.12), pole))
+    span = road + shoulder + 15.0
+    for z in rng.uniform(20.0, config.length_m, rng.poisson(rng.uniform(0.0, 1.0) * config.length_m / 150.0)):
+        under = g - rng.uniform(5.8, 7.0)
+        deck = rng.uniform(8.0, 14.0)
+        boxes.append(((-span, under - 1.2, z), (span, under, z + deck), concrete))
+        for x in (-(road + 1.5), 0.0, road + 1.5):
+            boxes.append(((x - 0.4, under, z + deck / 2 - 0.6), (x + 0.4, g, z + deck / 2 + 0.6), concrete))
+    vels = [(0.0, 0.0, 0.0)] * len(boxes)
+    lanes = [lane_x + 3.5 * k for k in range(-4, 5) if k and 1.5 < lane_x + 3.5 * k < road - 1.5]
+    lanes += [-(1.9 + 3.5 * k) for k in range(4) if 1.9 + 3.5 * k < road - 1.5]
+    lo, hi = LAYOUTS["highway"]["moving"]
+    for _ in range(int(rng.integers(lo, hi + 1)) if lanes else 0):
+        x = float(rng.choice(lanes))
+        boxes.append(_vehicle(rng, x, rng.uniform(-20.0, z1), g))
+        vels.append((0.0, 0.0, rng.uniform(15.0, 32.0) * (1 if x > 0 else -1)))
+    return boxes, vels
+
+
+def _cross_streets(
+    rng: np.random.Generator,
+    layout: str,
+    road: float,
+    sidewalk: float,
+    config: SceneConfig,
+    g: float,
+    boxes: list[tuple],
+    vels: list[tuple],
+) -> tuple[np.ndarray, np.ndarray, list[tuple], list[tuple]]:
+    """Intersections: (centres, half widths, boxes, velocities) with gaps cut through the street's
+    buildings, buildings down each side street, cars queued at the kerb and cars driving away.
+
+    Cross traffic keeps to lanes the ego never enters (queues stop short of the main road, moving
+    cars only leave it on the left), so a right turn into any cross street stays clear."""
+    block, width = CROSS_STREETS[layout]
+    centres = [float(rng.uniform(15.0, 50.0))]
+    while centres[-1] < config.length_m:
+        centres.append(centres[-1] + float(rng.uniform(*block)))
+    half = rng.uniform(*width, len(centres))
+    walk = rng.uniform(1.5, 3.5, len(centres))
+    facades = {MATERIALS[m] for m in ("facade_windows", "facade_brick", "facade_panels")}
+    for zc, w, wk in zip(centres, half.tolist(), walk.tolist(), strict=True):
+        kept: list[tuple] = []
+        kept_v: list[tuple] = []
+        for (lo, hi, mat), v in zip(boxes, vels, strict=True):
+            if any(v):
+                kept.append((lo, hi, mat))
+                kept_v.append(v)
+                continue
+            cut = w + wk if mat in facades else w + 0.5
+            if hi[2] <= zc - cut or lo[2] >= zc + cut:
+                kept.append((lo, hi, mat))
+                kept_v.append(v)
+            elif mat in facades:  # a building is cut back to the side street's kerbs
+                for a, b in ((lo[2], zc - cut), (zc + cut, hi[2])):
+                    if b - a > 2.0:
+                        kept.append(((lo[0], lo[1], a), (hi[0], hi[1], b), mat))
+                        kept_v.append(v)
+        boxes, vels = kept, kept_v
+        added: list[tuple] = []
+        for xside in (-1, 1):
+            for zside in (-1, 1):
+                if config.buildings:
+                    for (a0, y0, b0), (a1, y1, b1), mat in _street_side(rng, zside, w + wk, 60.0, g):
+                        if b1 > 0.5:
+                            xs = sorted((xside * (road + sidewalk + max(b0, 0.0)), xside * (road + sidewalk + b1)))
+                            added.append(((xs[0], y0, zc + a0), (xs[1], y1, zc + a1), mat))
+            lane_z = zc + 0.45 * w * (1 if xside > 0 else -1)  # traffic heading for the main road keeps right
+            x = xside * (road + 0.5 * sidewalk + 0.5)
+            for _ in range(int(rng.integers(0, 4))):
+                added.append(_vehicle(rng, x, lane_z, g, along_x=xside))
+                x = added[-1][1 if xside > 0 else 0][0] + xside * rng.uniform(1.0, 3.0)
+        boxes = boxes + added
+        vels = vels + [(0.0, 0.0, 0.0)] * len(added)
+        for _ in range(int(rng.integers(0, 3))):  # leaving to the left, in the lane away from the main road
+            boxes.append(_vehicle(rng, -(road + rng.uniform(1.0, 40.0)), zc + 0.45 * w, g, along_x=-1))
+            vels.append((-rng.uniform(3.0, 12.0), 0.0, 0.0))
+    return np.array(centres, float), half, boxes, vels
+
+
+def make_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
+    """Random world of one layout (street-like, or a highway with variety 2), cross streets with variety 2."""
+    layout = config.layout
+    if layout == "random":
+        weights = LAYOUT_P_WIDE if config.variety >= 2 else LAYOUT_P
+        layout = str(rng.choice(list(weights), p=list(weights.values())))
+    spec = LAYOUTS[layout]
+    ground_y = rng.uniform(*config.camera_height_m)
+    road = rng.uniform(*spec["road"])
+    sidewalk = rng.uniform(*spec["sidewalk"])
+    if layout == "highway":
+        boxes, vels = _highway(rng, road, sidewalk, config, ground_y, TRAJECTORY_LANE * road)
+    else:
+        boxes, vels = _urban(rng, layout, road, sidewalk, config, ground_y)
+    cross_z = cross_w = np.empty(0)
+    if config.variety >= 2 and layout in CROSS_STREETS:
+        cross_z, cross_w, boxes, vels = _cross_streets(rng, layout, road, sidewalk, config, ground_y, boxes, vels)
     lighting = config.lighting if config.lighting != "random" else str(rng.choice(list(LIGHTING), p=[0.6, 0.2, 0.2]))
     (g_lo, g_hi), (n_lo, n_hi) = LIGHTING[lighting]
     elev = rng.uniform(0.2, 1.2)
@@ -329,6 +516,9 @@ def make_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
         lighting=lighting,
         shot_noise_hz=float(rng.uniform(n_lo, n_hi)),
         textures=make_texture_bank(rng, config.texture_size),
+        cross_z=cross_z,
+        cross_half_width=cross_w,
+        sidewalk=float(sidewalk),
     )
 
 
@@ -352,7 +542,9 @@ def _eval(params, s: np.ndarray | float, derivative: bool = False):
 class Trajectory:
     """Ego motion: speed profile in time, lane weaving and rotations as functions of arc length.
 
-    Rotations depend on arc length so a stopped vehicle is perfectly still.
+    Rotations depend on arc length so a stopped vehicle is perfectly still.  A right turn
+    (``turn_s`` finite) bends the lane's centre line by 90 deg on an arc of ``turn_radius``
+    from arc length ``turn_s`` on; the weaving then acts across the new heading.
     """
 
     t_grid: np.ndarray
@@ -364,6 +556,8 @@ class Trajectory:
     roll: tuple
     bounce: tuple
     pitch_bias: float = 0.0
+    turn_s: float = math.inf
+    turn_radius: float = 0.0
 
     def arc_length(self, t_s: float) -> float:
         return float(np.interp(t_s, self.t_grid, self.s_grid))
@@ -372,11 +566,23 @@ class Trajectory:
         """Ego speed (m/s), finite difference of the arc length."""
         return (self.arc_length(t_s + 1e-3) - self.arc_length(t_s - 1e-3)) / 2e-3
 
+    def centre_line(self, s: float) -> tuple[float, float, float]:
+        """(x, z, heading) of the lane centre at arc length ``s``; heading 0 is +Z, pi/2 is +X."""
+        if s <= self.turn_s:
+            return self.lane_x, s, 0.0
+        r = self.turn_radius
+        phi = (s - self.turn_s) / r
+        if phi < math.pi / 2:
+            return self.lane_x + r * (1.0 - math.cos(phi)), self.turn_s + r * math.sin(phi), phi
+        return self.lane_x + r + (s - self.turn_s - r * math.pi / 2), self.turn_s + r, math.pi / 2
+
     def pose(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """(position (3,), R (3, 3) camera->world) at time ``t_s``."""
         s = self.arc_length(t_s)
-        pos = np.array([self.lane_x + _eval(self.lateral, s), -_eval(self.bounce, s), s])
-        yaw = math.atan(_eval(self.lateral, s, derivative=True)) + _eval(self.yaw, s)
+        x, z, heading = self.centre_line(s)
+        lat = _eval(self.lateral, s)
+        pos = np.array([x + lat * math.cos(heading), -_eval(self.bounce, s), z - lat * math.sin(heading)])
+        yaw = heading + math.atan(_eval(self.lateral, s, derivative=True)) + _eval(self.yaw, s)
         pitch, roll = _eval(self.pitch, s) + self.pitch_bias, _eval(self.roll, s)
         cy, sy = math.cos(yaw), math.sin(yaw)
         cp, sp = math.cos(pitch), math.sin(pitch)
@@ -396,11 +602,14 @@ def make_trajectory(
     rotations: bool = True,
     yaw_deg: float = 3.0,
     pitch_bias_deg: float = 0.0,
+    slow: bool = False,
 ) -> Trajectory:
     """Cruise segments of random speed with smooth transitions and occasional stops.
 
     ``yaw_deg`` is the amplitude of the heading wiggle (larger values look like bends and
     lane changes); ``pitch_bias_deg`` tilts the camera for the whole sequence (mounting pitch).
+    ``slow`` adds crawling segments (0.5-3 m/s, one in five) and stops of up to 6 s: slow motion
+    gives few events, and a model that never saw it reads the sparse scene as far away.
     """
     lo, hi = speed_range
     if not 0.0 <= lo <= hi <= 40.0:
@@ -413,7 +622,12 @@ def make_trajectory(
     while i < t.size:
         n = int(rng.uniform(1.5, 4.0) / dt)
         stop = stops and i > 0 and rng.random() < 0.3
-        target[i : i + n] = 0.0 if stop else rng.uniform(lo, hi)
+        if stop and slow:
+            n = int(rng.uniform(1.5, 6.0) / dt)
+        if not stop and slow and rng.random() < 0.2:
+            target[i : i + n] = rng.uniform(min(0.5, hi), min(3.0, hi))
+        else:
+            target[i : i + n] = 0.0 if stop else rng.uniform(lo, hi)
         i += n
     tau = 0.4
     kernel = np.exp(-np.arange(0.0, 5 * tau, dt) / tau)
@@ -424,7 +638,7 @@ def make_trajectory(
     return Trajectory(
         t_grid=t,
         s_grid=s,
-        lane_x=0.4 * road_half_width,
+        lane_x=TRAJECTORY_LANE * road_half_width,
         lateral=_wiggle(rng, 0.4 * rot, (40.0, 120.0)),
         yaw=_wiggle(rng, math.radians(yaw_deg) * rot, (15.0 * yaw_deg / 3.0, 60.0 * yaw_deg / 3.0)),
         pitch=_wiggle(rng, math.radians(1.0) * rot, (5.0, 30.0)),
@@ -432,3 +646,32 @@ def make_trajectory(
         roll=_wiggle(rng, math.radians(1.0) * rot, (8.0, 40.0)),
         bounce=_wiggle(rng, 0.03 * rot, (3.0, 12.0)),
     )
+
+
+def right_turn(rng: np.random.Generator, traj: Trajectory, scene: Scene, seconds: float) -> Trajectory:
+    """``traj`` turning right into the first cross street it reaches halfway in ``seconds`` (else unchanged).
+
+    The radius keeps the arc inside the main road's kerb line and sidewalk (clear of the corner's
+    buildings), and the turn ends in the side street's right-hand lane."""
+    reach = traj.arc_length(seconds)
+    r_max = scene.road_half_width + scene.sidewalk - traj.lane_x - 0.5
+    for zc, w in sorted(zip(scene.cross_z.tolist(), scene.cross_half_width.tolist(), strict=True)):
+        radius = float(rng.uniform(0.6, 1.0) * r_max)
+        s_turn = zc - 0.4 * w - radius
+        if radius > 1.5 and s_turn > 5.0 and s_turn + radius * math.pi / 4 < reach:
+            return replace(traj, turn_s=s_turn, turn_radius=radius)
+    return traj
+
+
+def clear_path(scene: Scene, traj: Trajectory, seconds: float, margin_m: float = 0.6) -> Scene:
+    """``scene`` without the boxes the camera would come within ``margin_m`` of during ``seconds``
+    (at their position at that time): parked cars on a turn's inside, a pedestrian on the corner."""
+    t = np.arange(0.0, seconds + 1.0, 0.01)
+    pos = np.array([traj.pose(x)[0] for x in t])[:, None, :]
+    hit = np.zeros(len(scene.box_min), bool)
+    for k in range(0, len(t), 100):  # bounded memory: 100 instants x boxes at a time
+        off = scene.box_vel[None] * t[k : k + 100, None, None]
+        lo = scene.box_min[None] + off - margin_m
+        hi = scene.box_max[None] + off + margin_m
+        hit |= ((pos[k : k + 100] > lo) & (pos[k : k + 100] < hi)).all(-1).any(0)
+    return scene.keep_boxes(~hit) if hit.any() else scene
