@@ -111,6 +111,30 @@ datasets:
     camera_height: [1.0, 2.4]
     variety: true
     format: both
+  # held-out tests of the widened world (variety 2) at the DAVIS346 geometry: an avenue with a right
+  # turn into a side street (day), and a highway at 20-30 m/s (dusk)
+  test346_wide:
+    seed: 3008
+    sequences: 1
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    format: both
+  test346_highway:
+    seed: 3017
+    sequences: 1
+    seconds: 5
+    width: 346
+    height: 260
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    format: both
   # the test sequence of `half` (index 11) rendered again at 346 x 260: the same scene, trajectory and
   # lighting with twice the focal length (f is drawn as U(190, 230) x width / 346): checks that the
   # canonical camera makes the depth independent of the sensor's pixel scale
