@@ -42,6 +42,15 @@ def test_same_seed_gives_identical_bytes_and_other_seed_differs(dataset, tmp_pat
     assert len(a) != len(b) or not np.array_equal(a.t, b.t)
 
 
+def test_widened_world_is_reproducible_and_recorded(tmp_path) -> None:
+    wide = ("--variety", "2", "--layout", "street", "--sequences", "1", "--seconds", "0.5", "--seed", "7")
+    a, b = _run(tmp_path / "a", *wide), _run(tmp_path / "b", *wide)
+    for name in ("events.npz", "depth.npz", "meta.json"):
+        assert (a / "train/seq_000" / name).read_bytes() == (b / "train/seq_000" / name).read_bytes(), name
+    meta = load_sequence(a / "train/seq_000").meta
+    assert meta["variety"] == 2 and meta["cross_streets"] >= 1 and meta["num_events"] > 0
+
+
 def test_worker_count_does_not_change_the_output(dataset, tmp_path) -> None:
     two = _run(tmp_path / "two", "--sequences", "1", "--workers", "2")
     assert (two / "train/seq_000/events.npz").read_bytes() == (dataset / "train/seq_000/events.npz").read_bytes()
