@@ -52,8 +52,8 @@ datasets:
     lighting: random
     camera_height: [1.0, 2.4]
     variety: true
-  # 24 more of the same for the next round (generated, not trained on yet): e2depth_sim_v3's
-  # validation still improved when half_b was added (models/e2depth_sim_v3.md, "How much data")
+  # 24 more of the same, trained on in rounds 6 and 7, which were not shipped (models/e2depth_sim_v3.md,
+  # "Later training rounds")
   half_c:
     seed: 2031
     sequences: 24
@@ -65,7 +65,7 @@ datasets:
     camera_height: [1.0, 2.4]
     variety: true
   # the widened world (variety 2): cross streets, highways, right turns at intersections, crawling and
-  # long stops, for the round after half_c: `... --datasets half_d`
+  # long stops; trained on in round 7 (not shipped): `... --datasets half_d`
   half_d:
     seed: 2032
     sequences: 24
