@@ -111,6 +111,41 @@ datasets:
     camera_height: [1.0, 2.4]
     variety: true
     format: both
+  # validation-only sets for the next round, four sequences per lighting condition of the widened world
+  # (rounds 6-7 were selected on 8 val sequences, 6 of them day, whose spread swamped the gains)
+  val_day:
+    seed: 2040
+    sequences: 4
+    seconds: 8
+    width: 173
+    height: 130
+    layout: random
+    lighting: day
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: val
+  val_dusk:
+    seed: 2041
+    sequences: 4
+    seconds: 8
+    width: 173
+    height: 130
+    layout: random
+    lighting: dusk
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: val
+  val_night:
+    seed: 2042
+    sequences: 4
+    seconds: 8
+    width: 173
+    height: 130
+    layout: random
+    lighting: night
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: val
   # held-out tests of the widened world (variety 2) at the DAVIS346 geometry: an avenue with a right
   # turn into a side street (day), and a highway at 20-30 m/s (dusk)
   test346_wide:

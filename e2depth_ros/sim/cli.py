@@ -93,6 +93,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="index of the first sequence (re-render sequence i of a dataset, e.g. at another resolution)",
     )
     p.add_argument("--format", choices=("shards", "mcap", "both"), default="shards", help="what to write")
+    p.add_argument(
+        "--split",
+        choices=("train", "val", "test"),
+        default=None,
+        help="put every sequence in this split (e.g. a validation-only dataset); default ~10 %% val, ~10 %% test",
+    )
     p.add_argument("--width", type=int, default=None, help="image width in px (default 346; 64 with --fixture)")
     p.add_argument("--height", type=int, default=None, help="image height in px (default 260; 48 with --fixture)")
     focal = p.add_mutually_exclusive_group()
@@ -199,7 +205,7 @@ def run(args: argparse.Namespace) -> dict:
     if out.exists() and any(out.iterdir()):
         msg = f"{out}: output directory is not empty"
         raise E2DepthError(msg)
-    splits = assign_splits(len(specs))
+    splits = [args.split] * len(specs) if args.split else assign_splits(len(specs))
     workers = args.workers
     if workers is None:
         small = specs[0].width * specs[0].height < 128 * 96

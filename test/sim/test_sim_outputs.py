@@ -51,6 +51,13 @@ def test_widened_world_is_reproducible_and_recorded(tmp_path) -> None:
     assert meta["variety"] == 2 and meta["cross_streets"] >= 1 and meta["num_events"] > 0
 
 
+def test_split_option_puts_every_sequence_in_one_split(tmp_path) -> None:
+    out = _run(tmp_path / "v", "--sequences", "2", "--seconds", "0.2", "--split", "val")
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["val"]
+    assert sorted(p.name for p in (out / "val").iterdir()) == ["seq_000", "seq_001"]
+    assert [s["split"] for s in json.loads((out / "dataset.json").read_text())["sequences"]] == ["val", "val"]
+
+
 def test_worker_count_does_not_change_the_output(dataset, tmp_path) -> None:
     two = _run(tmp_path / "two", "--sequences", "1", "--workers", "2")
     assert (two / "train/seq_000/events.npz").read_bytes() == (dataset / "train/seq_000/events.npz").read_bytes()
