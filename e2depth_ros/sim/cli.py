@@ -22,7 +22,7 @@ import numpy as np
 
 from e2depth_ros.errors import E2DepthError
 from e2depth_ros.sim.generate import SequenceSpec, simulate_sequence
-from e2depth_ros.sim.scene import LAYOUTS, LIGHTING, SceneConfig, camera_from_hfov
+from e2depth_ros.sim.scene import LAYOUTS, LIGHTING, VARIETY_LEVELS, SceneConfig, camera_from_hfov
 from e2depth_ros.sim.shards import SPLITS, write_sequence
 
 __all__ = ["ProgressBar", "assign_splits", "build_parser", "main", "recipe_argvs", "select_datasets"]
@@ -118,7 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="?",
         const=1,
         default=0,
-        choices=(0, 1, 2),
+        choices=VARIETY_LEVELS,
         help="1 (the bare flag): wider draws (heading wiggle, camera pitch, hot pixels, refractory spread, "
         "threshold drift); 2: also cross streets, highways, right turns, crawling and long stops",
     )

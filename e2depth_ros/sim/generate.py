@@ -25,6 +25,7 @@ from e2depth_ros.sim.scene import (
     Scene,
     SceneConfig,
     Trajectory,
+    check_variety,
     clear_path,
     make_scene,
     make_trajectory,
@@ -92,8 +93,7 @@ class SequenceSpec:
             raise ConfigError(f"motion_percentile must be within [50, 100], got {self.motion_percentile}")
         if self.supersample not in (1, 2, 3, 4):
             raise ConfigError(f"supersample must be 1..4, got {self.supersample}")
-        if int(self.variety) not in (0, 1, 2):
-            raise ConfigError(f"variety must be 0, 1 or 2, got {self.variety!r}")
+        check_variety(self.variety)
 
 
 @dataclass(frozen=True, slots=True)

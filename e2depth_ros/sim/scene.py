@@ -22,11 +22,13 @@ from e2depth_ros.sim.textures import MATERIALS, TextureBank, make_texture_bank
 __all__ = [
     "LAYOUTS",
     "LIGHTING",
+    "VARIETY_LEVELS",
     "Camera",
     "Scene",
     "SceneConfig",
     "Trajectory",
     "camera_from_hfov",
+    "check_variety",
     "clear_path",
     "make_scene",
     "make_trajectory",
@@ -144,6 +146,17 @@ def camera_from_hfov(width: int, height: int, hfov_deg: float) -> Camera:
     return Camera(width, height, f, f, width / 2.0, height / 2.0)
 
 
+#: levels of ``variety`` (SceneConfig, SequenceSpec and ``e2depth simulate --variety``)
+VARIETY_LEVELS = (0, 1, 2)
+
+
+def check_variety(level: int) -> None:
+    """ConfigError unless ``level`` is one of :data:`VARIETY_LEVELS`."""
+    if level not in VARIETY_LEVELS:
+        msg = f"variety must be 0, 1 or 2, got {level!r}"
+        raise ConfigError(msg)
+
+
 @dataclass(frozen=True, slots=True)
 class SceneConfig:
     """Knobs of the scene generator; defaults give a DENSE-like urban street."""
@@ -168,11 +181,9 @@ class SceneConfig:
         if self.layout not in {"random", *LAYOUTS}:
             msg = f"layout must be random|{'|'.join(LAYOUTS)}, got {self.layout!r}"
             raise ConfigError(msg)
+        check_variety(self.variety)
         if self.layout == "highway" and self.variety < 2:
             msg = "layout highway needs variety 2"
-            raise ConfigError(msg)
-        if int(self.variety) not in (0, 1, 2):
-            msg = f"variety must be 0, 1 or 2, got {self.variety!r}"
             raise ConfigError(msg)
         lo, hi = self.camera_height_m
         if not 0.5 <= lo <= hi <= 4.0:
