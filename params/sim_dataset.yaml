@@ -1,4 +1,4 @@
-# Training set of the shipped model (davis346 + half + half_b): `e2depth simulate --config params/sim_dataset.yaml --out data/sim_v2`
+# Training set of the shipped model (davis346 + davis346_b + half + half_b + half_c + half_d) and its held-out val / test sets: `e2depth simulate --config params/sim_dataset.yaml --out data/sim_v2`
 # One entry per dataset, written to OUT/<name>/ with its own train/val/test split (10 % / 10 % of
 # the sequences). Keys are `e2depth simulate` options (`_` for `-`); `true` is a flag.
 # Every dataset has its own seed: sequence i of a dataset is SeedSequence([seed, i]), so two
@@ -26,19 +26,20 @@ datasets:
     lighting: random
     camera_height: [1.0, 2.4]
     variety: true
-  # more DAVIS346-geometry scenes for a later round (not generated yet; the shipped model did not see
-  # them); add it to existing data with
+  # more DAVIS346-geometry scenes of the widened world (variety 2), phase 8 of e2depth_sim_v4: phases 6-7,
+  # trained on half-resolution data only, lost accuracy at night at this geometry, where the canonical transform
+  # pools ~11 sensor pixels (and their noise events) into each network pixel; add it to existing data with
   # `e2depth simulate --config params/sim_dataset.yaml --out data/sim_v2 --datasets davis346_b`
   davis346_b:
     seed: 2029
     sequences: 12
-    seconds: 8
+    seconds: 6
     width: 346
     height: 260
     layout: random
     lighting: random
     camera_height: [1.0, 2.4]
-    variety: true
+    variety: 2
   # half-resolution scenes for training round 4 (canonical f = 64 px, below both geometries, so a
   # 173 x 130 render at f ~ 100 px feeds the network as much detail as a 346 x 260 one, at a quarter
   # of the rendering): `e2depth simulate --config params/sim_dataset.yaml --out data/sim_v2 --datasets half_b`
@@ -52,8 +53,7 @@ datasets:
     lighting: random
     camera_height: [1.0, 2.4]
     variety: true
-  # 24 more of the same, trained on in rounds 6 and 7, which were not shipped (models/e2depth_sim_v3.md,
-  # "Later training rounds")
+  # 24 more of the same, first trained on in phase 6 of e2depth_sim_v4 (models/e2depth_sim_v4.md)
   half_c:
     seed: 2031
     sequences: 24
@@ -65,7 +65,7 @@ datasets:
     camera_height: [1.0, 2.4]
     variety: true
   # the widened world (variety 2): cross streets, highways, right turns at intersections, crawling and
-  # long stops; trained on in round 7 (not shipped): `... --datasets half_d`
+  # long stops; first trained on in phase 7 of e2depth_sim_v4: `... --datasets half_d`
   half_d:
     seed: 2032
     sequences: 24
@@ -111,8 +111,8 @@ datasets:
     camera_height: [1.0, 2.4]
     variety: true
     format: both
-  # validation-only sets for the next round, four sequences per lighting condition of the widened world
-  # (rounds 6-7 were selected on 8 val sequences, 6 of them day, whose spread swamped the gains)
+  # validation-only sets, four sequences per lighting condition of the widened world (the selection
+  # set of phase 8, with the two DAVIS346-geometry val sequences)
   val_day:
     seed: 2040
     sequences: 4
@@ -169,6 +169,44 @@ datasets:
     lighting: random
     camera_height: [1.0, 2.4]
     variety: 2
+    format: both
+  # the even test split at the DAVIS346 geometry: four widened-world sequences per lighting condition
+  # (the single test346_day/dusk/night sequences let one scene decide a condition)
+  test346x4_day:
+    seed: 3101
+    sequences: 4
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: day
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: test
+    format: both
+  test346x4_dusk:
+    seed: 3102
+    sequences: 4
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: dusk
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: test
+    format: both
+  test346x4_night:
+    seed: 3103
+    sequences: 4
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: night
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: test
     format: both
   # the test sequence of `half` (index 11) rendered again at 346 x 260: the same scene, trajectory and
   # lighting with twice the focal length (f is drawn as U(190, 230) x width / 346): checks that the
