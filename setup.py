@@ -16,7 +16,7 @@ PACKAGE = "e2depth_ros"
 HERE = Path(__file__).resolve().parent
 
 #: ament executables in lib/e2depth_ros; each is the same ``main(argv) -> int`` as ``e2depth <name>``
-AMENT_EXECUTABLES = ("depth_node", "depth_lifecycle_node", "train", "replay", "simulate", "predict", "play")
+AMENT_EXECUTABLES = ("depth_node", "depth_lifecycle_node", "train", "replay", "evaluate", "simulate", "predict", "play")
 
 
 def _console_scripts() -> list[str]:

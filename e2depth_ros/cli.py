@@ -17,6 +17,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "depth_node": ("e2depth_ros.node.depth_node:main", "the real-time ROS 2 depth node"),
     "depth_lifecycle_node": ("e2depth_ros.node.depth_lifecycle_node:main", "depth_node as a managed lifecycle node"),
     "replay": ("e2depth_ros.replay.cli:main", "run a converted MVSEC mcap bag through the pipeline and score it"),
+    "evaluate": (
+        "e2depth_ros.evaluation.cli:main",
+        "score a checkpoint on simulated datasets or bags, per lighting condition, against a constant",
+    ),
     "train": ("e2depth_ros.train.cli:main", "train the network on simulated shards or bags"),
     "average": ("e2depth_ros.train.average:main", "average checkpoints' weights (SWA) into one checkpoint"),
     "simulate": ("e2depth_ros.sim.cli:main", "generate a DENSE-like synthetic event dataset"),

@@ -20,7 +20,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[2]
 VENV = REPO / ".venv"
 PACKAGE = "e2depth_ros"
-AMENT_EXECUTABLES = ("depth_node", "train", "replay", "simulate", "predict")
+AMENT_EXECUTABLES = ("depth_node", "train", "replay", "evaluate", "simulate", "predict")
 
 pytestmark = pytest.mark.skipif(not (VENV / "bin" / "python").exists(), reason="no .venv: run `make setup`")
 

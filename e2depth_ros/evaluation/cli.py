@@ -1,0 +1,166 @@
+"""``e2depth evaluate DATASET|BAG ...``: score a checkpoint on many sequences, per condition.
+
+Every sequence is replayed as ``e2depth replay`` does (one window per ground-truth
+frame by default, the canonical camera from the bag's camera_info, metric flavour),
+next to a constant-depth baseline scored on the same frames.  The table gives the mean
+over sequences per lighting condition (or layout, or dataset) and over all, with the
+paper's DENSE Town10 level below; ``--output`` writes every sequence's full metrics
+as JSON.  This is how the model cards' tables are made.  Exit code 1 with a one-line
+message for a bad dataset, bag or checkpoint, or a sequence with no frame scored.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from e2depth_ros.errors import E2DepthError
+from e2depth_ros.evaluation.sequences import SPLITS, EvalSequence, find_sequences
+from e2depth_ros.evaluation.summary import (
+    DEFAULT_CONSTANT_M,
+    SUMMARY_KEYS,
+    ConstantBaseline,
+    format_groups,
+    group_means,
+    headline,
+)
+
+__all__ = ["build_parser", "evaluate", "main"]
+
+log = logging.getLogger("e2depth.evaluate")
+
+GROUP_KEYS = ("lighting", "layout", "dataset")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="e2depth evaluate", description=__doc__)
+    p.add_argument(
+        "paths",
+        nargs="+",
+        type=Path,
+        metavar="DATASET|BAG",
+        help="simulated dataset directories (with dataset.json and bags) or bags",
+    )
+    p.add_argument("--checkpoint", type=Path, help="our or an official checkpoint (default: the shipped model)")
+    p.add_argument("--split", choices=SPLITS, default="test", help="sequences of a dataset to score (default test)")
+    p.add_argument("--group-by", choices=GROUP_KEYS, default="lighting", help="rows of the table (default lighting)")
+    p.add_argument(
+        "--constant-m",
+        type=float,
+        default=DEFAULT_CONSTANT_M,
+        help=f"depth of the constant baseline in metres (default {DEFAULT_CONSTANT_M}: the shipped card's)",
+    )
+    p.add_argument("--sync", choices=("frames", "fixed"), default="frames", help="as e2depth replay (default frames)")
+    p.add_argument("--max-frames", type=int, default=0, help="score at most N frames per sequence (0 = all)")
+    p.add_argument(
+        "--precision", default="fp32", help="fp32 (reference), auto (by CPU features, as the node) or a fast path"
+    )
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
+    p.add_argument("--output", type=Path, help="write every sequence's metrics and the groups as JSON here")
+    p.add_argument("--quiet", action="store_true", help="no tables on stdout")
+    return p
+
+
+def evaluate(
+    sequences: list[EvalSequence], estimator: object, *, constant_m: float, sync: str = "frames", max_frames: int = 0
+) -> list[dict]:
+    """Replay and score each sequence; one row per sequence with its ``model`` and ``constant`` values."""
+    from e2depth_ros.replay.runner import ReplayConfig, replay_bag
+
+    config = ReplayConfig(sync=sync, max_frames=max_frames)
+    rows = []
+    for seq in sequences:
+        baseline = ConstantBaseline(constant_m, max_depth=estimator.encoding.max_depth)
+        result = replay_bag(seq.bag, estimator, config, on_frame=lambda match, _events, b=baseline: b.add(match.gt_m))
+        if result.frames_scored == 0:
+            msg = f"{seq.name}: no ground-truth frame could be matched to a prediction ({seq.bag})"
+            raise E2DepthError(msg)
+        rows.append(
+            {
+                "name": seq.name,
+                "bag": str(seq.bag),
+                "dataset": seq.dataset,
+                "lighting": seq.lighting,
+                "layout": seq.layout,
+                "mean_speed_mps": seq.mean_speed_mps,
+                "input_focal_px": result.camera.get("input_focal_px"),
+                "frames_scored": result.frames_scored,
+                "model": headline(result.metrics),
+                "constant": baseline.result(),
+                "metrics": result.metrics,
+            }
+        )
+        log.info("%s: abs_rel %.3f delta1 %.3f", seq.name, rows[-1]["model"]["abs_rel"], rows[-1]["model"]["delta1"])
+    return rows
+
+
+def _sequence_table(rows: list[dict]) -> str:
+    keys = ("abs_rel", "rmse", "delta1")
+    head = f"{'sequence':<28} {'lighting':<8} {'layout':<8} {'frames':>6} " + " ".join(f"{k:>8}" for k in keys)
+    head += "  constant: " + " ".join(f"{k:>8}" for k in keys)
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        model = " ".join(f"{r['model'][k]:>8.3f}" for k in keys)
+        const = " ".join(f"{r['constant'][k]:>8.3f}" for k in keys)
+        lines.append(
+            f"{r['name']:<28} {r['lighting']:<8} {r['layout']:<8} {r['frames_scored']:>6} {model}  {'':>9} {const}"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``e2depth evaluate`` / ``ros2 run e2depth_ros evaluate``."""
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", stream=sys.stderr)
+    try:
+        if args.max_frames < 0:
+            msg = f"--max-frames must be >= 0, got {args.max_frames}"
+            raise E2DepthError(msg)
+        if not args.constant_m > 0:
+            msg = f"--constant-m must be a positive depth in metres, got {args.constant_m}"
+            raise E2DepthError(msg)
+        sequences = find_sequences(args.paths, args.split)
+        from e2depth_ros.evaluation.runtime import torch_threads
+        from e2depth_ros.model import DepthEstimator
+        from e2depth_ros.model.shipped import require_checkpoint
+
+        args.checkpoint = require_checkpoint(args.checkpoint)
+        estimator = DepthEstimator.from_checkpoint(args.checkpoint, device=args.device, precision=args.precision)
+        with torch_threads(args.threads):
+            rows = evaluate(
+                sequences, estimator, constant_m=args.constant_m, sync=args.sync, max_frames=args.max_frames
+            )
+    except E2DepthError as err:
+        print(f"e2depth evaluate: error: {err}", file=sys.stderr)
+        return 1
+    key = args.group_by
+    groups = {column: group_means((r[key] or "unknown", r[column]) for r in rows) for column in ("model", "constant")}
+    doc = {
+        "checkpoint": str(args.checkpoint),
+        "precision": estimator.precision,
+        "split": args.split,
+        "sync": args.sync,
+        "constant_m": args.constant_m,
+        "group_by": key,
+        "summary_keys": list(SUMMARY_KEYS),
+        "groups": groups,
+        "sequences": rows,
+    }
+    if args.output:
+        args.output.parent.mkdir(parents=True, exist_ok=True)
+        args.output.write_text(json.dumps(doc, indent=1))
+    if not args.quiet:
+        print(_sequence_table(rows) + "\n")
+        print(f"mean over sequences by {key}; constant = {args.constant_m:g} m everywhere")
+        print(format_groups({"model": groups["model"], f"constant {args.constant_m:g} m": groups["constant"]}))
+        if args.output:
+            print(f"results written to {args.output}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

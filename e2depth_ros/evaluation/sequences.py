@@ -1,0 +1,131 @@
+"""Which bags an evaluation scores, and what each one is (lighting, layout, speed).
+
+A simulated dataset (``e2depth simulate --format both`` or ``mcap``) lists its
+sequences in ``dataset.json`` with their split, and each sequence directory holds
+``meta.json`` next to its ``bag/``: the evaluation groups scores by those
+fields.  Any other rosbag2 directory, ``.mcap``/``.db3`` file or ROS 1 bag is
+scored as given, with unknown metadata (or the ``meta.json`` beside it, if any).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+from e2depth_ros.errors import ConfigError
+
+__all__ = ["SPLITS", "UNKNOWN", "EvalSequence", "find_sequences"]
+
+#: ``--split`` choices; ``all`` takes every sequence of a dataset
+SPLITS = ("train", "val", "test", "all")
+#: the group of a sequence whose metadata lacks the grouping field
+UNKNOWN = "unknown"
+
+
+@dataclass(frozen=True)
+class EvalSequence:
+    """One bag to score, with the simulator's description of it where there is one."""
+
+    name: str
+    bag: Path
+    dataset: str = ""
+    lighting: str = UNKNOWN
+    layout: str = UNKNOWN
+    mean_speed_mps: float | None = None
+
+    def group(self, key: str) -> str:
+        """The value of ``key`` (``lighting``, ``layout`` or ``dataset``) this sequence is grouped under."""
+        value = getattr(self, key)
+        return str(value) if value else UNKNOWN
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        msg = f"cannot read {path}: {err}"
+        raise ConfigError(msg) from err
+
+
+def _described(name: str, bag: Path, dataset: str, meta: dict) -> EvalSequence:
+    speed = meta.get("mean_speed_mps")
+    return EvalSequence(
+        name=name,
+        bag=bag,
+        dataset=dataset,
+        lighting=str(meta.get("lighting") or UNKNOWN),
+        layout=str(meta.get("layout") or UNKNOWN),
+        mean_speed_mps=float(speed) if isinstance(speed, int | float) else None,
+    )
+
+
+def _dataset_sequences(root: Path, split: str) -> list[EvalSequence]:
+    doc = _read_json(root / "dataset.json")
+    entries = doc.get("sequences")
+    if not isinstance(entries, list):
+        msg = f"{root / 'dataset.json'} lists no sequences"
+        raise ConfigError(msg)
+    out = []
+    for entry in entries:
+        if split != "all" and entry.get("split") != split:
+            continue
+        seq_dir = root / str(entry.get("path", ""))
+        bag = seq_dir / "bag"
+        if not (bag / "metadata.yaml").is_file():
+            msg = (
+                f"sequence {seq_dir} has no bag to replay: generate the dataset with "
+                "`e2depth simulate --format both` (or mcap)"
+            )
+            raise ConfigError(msg)
+        meta_path = seq_dir / "meta.json"
+        meta = _read_json(meta_path) if meta_path.is_file() else entry
+        out.append(_described(f"{root.name}/{entry.get('name', seq_dir.name)}", bag, root.name, meta))
+    return out
+
+
+def _single_bag(path: Path) -> EvalSequence:
+    """A bag given directly; a simulator sequence (``SEQ/bag``) keeps its ``meta.json``."""
+    bag_dir = path if path.is_dir() else path.parent
+    for meta_path in (bag_dir / "meta.json", bag_dir.parent / "meta.json"):
+        if meta_path.is_file():
+            seq_dir = meta_path.parent
+            dataset = seq_dir.parent.parent.name if seq_dir.parent.name in SPLITS else ""
+            name = f"{dataset}/{seq_dir.name}" if dataset else seq_dir.name
+            return _described(name, path, dataset, _read_json(meta_path))
+    return EvalSequence(name=path.stem if path.is_file() else path.name, bag=path)
+
+
+def find_sequences(paths: Iterable[str | Path], split: str = "test") -> list[EvalSequence]:
+    """The sequences to score: ``split`` of every dataset directory, and every bag given directly.
+
+    Raises ConfigError for a missing path, an unknown split, a dataset without bags,
+    a bag given twice, or nothing to score.
+    """
+    if split not in SPLITS:
+        msg = f"split must be one of {SPLITS}, got {split!r}"
+        raise ConfigError(msg)
+    found: list[EvalSequence] = []
+    for raw in paths:
+        path = Path(raw)
+        if not path.exists():
+            msg = f"no such dataset or bag: {path}"
+            raise ConfigError(msg)
+        if (path / "dataset.json").is_file():
+            selected = _dataset_sequences(path, split)
+            if not selected:
+                msg = f"dataset {path} has no {split} sequences (try --split all, or give the bag itself)"
+                raise ConfigError(msg)
+            found += selected
+        else:
+            found.append(_single_bag(path))
+    bags = [s.bag.resolve() for s in found]
+    twice = sorted({str(b) for b in bags if bags.count(b) > 1})
+    if twice:
+        msg = f"bags given more than once: {', '.join(twice)}"
+        raise ConfigError(msg)
+    if not found:
+        msg = "nothing to evaluate: give dataset directories or bags"
+        raise ConfigError(msg)
+    return found

@@ -1,0 +1,133 @@
+"""``e2depth evaluate``: many simulated sequences through replay, grouped, next to a constant baseline."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from e2depth_ros.errors import ConfigError
+from e2depth_ros.evaluation.metrics import frame_metrics
+from e2depth_ros.evaluation.sequences import find_sequences
+from e2depth_ros.evaluation.summary import ConstantBaseline, group_means
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Three fixture sequences (one per split), with bags; seed 0 gives a day and a night one."""
+    from e2depth_ros.sim.cli import main as simulate
+
+    root = tmp_path_factory.mktemp("evalsim") / "fx"
+    assert simulate(["--out", str(root), "--fixture", "--format", "both", "--quiet"]) == 0
+    return root
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from e2depth_ros.model import E2DepthNet, ModelConfig, save_checkpoint
+
+    torch.manual_seed(3)
+    path = tmp_path_factory.mktemp("evalckpt") / "tiny.pt"
+    save_checkpoint(path, E2DepthNet(ModelConfig(base_num_channels=4)))
+    return path
+
+
+def test_find_sequences_follows_the_split_and_the_metadata(dataset: Path) -> None:
+    doc = json.loads((dataset / "dataset.json").read_text())
+    every = find_sequences([dataset], "all")
+    assert [s.name for s in every] == [f"fx/{e['name']}" for e in doc["sequences"]]
+    assert [s.lighting for s in every] == [e["lighting"] for e in doc["sequences"]]
+    (test,) = find_sequences([dataset], "test")
+    assert test.bag == dataset / "test" / test.name.split("/")[1] / "bag"
+    meta = json.loads((test.bag.parent / "meta.json").read_text())
+    assert test.mean_speed_mps == pytest.approx(meta["mean_speed_mps"])
+    # a bag given directly keeps its sequence's description, whatever its split
+    (direct,) = find_sequences([every[0].bag], "test")
+    assert direct == every[0]
+
+
+def test_find_sequences_rejects_what_it_cannot_score(dataset: Path, tmp_path: Path) -> None:
+    from e2depth_ros.sim.cli import main as simulate
+
+    with pytest.raises(ConfigError, match="no such dataset"):
+        find_sequences([tmp_path / "missing"])
+    with pytest.raises(ConfigError, match="split must be one of"):
+        find_sequences([dataset], "holdout")
+    with pytest.raises(ConfigError, match="more than once"):
+        find_sequences([dataset, find_sequences([dataset])[0].bag])
+    shards = tmp_path / "shards"
+    assert simulate(["--out", str(shards), "--fixture", "--sequences", "1", "--split", "test", "--quiet"]) == 0
+    with pytest.raises(ConfigError, match="no bag to replay"):
+        find_sequences([shards])
+    with pytest.raises(ConfigError, match="no val sequences"):
+        find_sequences([shards], "val")
+
+
+def test_constant_baseline_scores_known_values() -> None:
+    gt = np.full((4, 5), 10.0, np.float32)
+    gt[0, 0] = np.nan
+    base = ConstantBaseline(9.0)
+    base.add(gt)
+    got = base.result()
+    assert got["abs_rel"] == pytest.approx(0.1) and got["rmse"] == pytest.approx(1.0)
+    assert got["delta1"] == 1.0 and got["mae_20m"] == pytest.approx(1.0)
+    assert math.isnan(got["mae_10m"])  # no ground truth below 10 m
+    with pytest.raises(ValueError, match="positive depth"):
+        ConstantBaseline(0.0)
+
+
+def test_group_means_average_sequences_not_pixels() -> None:
+    rows = [("day", {"abs_rel": 0.1, "delta1": 0.9}), ("day", {"abs_rel": 0.3}), ("night", {"abs_rel": 0.5})]
+    got = group_means(rows)
+    assert list(got) == ["day", "night", "all"]
+    assert got["day"]["abs_rel"] == pytest.approx(0.2) and got["day"]["sequences"] == 2
+    assert got["day"]["delta1"] == pytest.approx(0.9)  # a missing value is left out, not counted as 0
+    assert got["all"]["abs_rel"] == pytest.approx(0.3) and got["all"]["sequences"] == 3
+    assert math.isnan(got["night"]["rmse"])
+
+
+def test_evaluate_cli_matches_replay_and_an_independent_constant(
+    dataset: Path, checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    from e2depth_ros.evaluation.cli import main as evaluate
+    from e2depth_ros.replay.cli import main as replay
+
+    out = tmp_path / "eval.json"
+    args = [str(dataset), "--split", "all", "--checkpoint", str(checkpoint), "--constant-m", "7.5"]
+    assert evaluate([*args, "--output", str(out)]) == 0
+    table = capsys.readouterr().out
+    assert "paper Town10" in table and "constant 7.5 m" in table
+    doc = json.loads(out.read_text())
+    rows = doc["sequences"]
+    assert len(rows) == 3 and doc["constant_m"] == 7.5 and doc["precision"] == "fp32"
+    for row in rows:
+        single, pairs = tmp_path / "replay.json", tmp_path / "pairs.npz"
+        replay_args = ["--checkpoint", str(checkpoint), "--output", str(single), "--save-predictions", str(pairs)]
+        assert replay([row["bag"], *replay_args, "--quiet"]) == 0
+        assert json.loads(single.read_text())["metrics"] == row["metrics"]
+        gt_frames = np.load(pairs)["gt_m"]
+        assert len(gt_frames) == row["frames_scored"] > 0
+        abs_rel = [frame_metrics(np.full_like(g, 7.5), g)["all"]["abs_rel"] for g in gt_frames]
+        assert row["constant"]["abs_rel"] == pytest.approx(float(np.nanmean(abs_rel)), rel=1e-9)
+    lightings = sorted({r["lighting"] for r in rows})
+    assert list(doc["groups"]["model"]) == [*lightings, "all"]
+    for group, values in doc["groups"]["model"].items():
+        members = [r for r in rows if group in ("all", r["lighting"])]
+        assert values["sequences"] == len(members)
+        assert values["abs_rel"] == pytest.approx(np.mean([r["model"]["abs_rel"] for r in members]))
+
+
+def test_evaluate_cli_errors_are_one_line(dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from e2depth_ros.evaluation.cli import main as evaluate
+
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    assert evaluate([str(dataset), "--checkpoint", str(bad)]) == 1
+    assert evaluate([str(dataset), "--constant-m", "-1"]) == 1
+    assert evaluate([str(tmp_path / "nowhere")]) == 1
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("e2depth evaluate: error:")]
+    assert len(lines) == 3
