@@ -216,6 +216,10 @@ class GroundTruthBag:
                 raise BagError(msg) from err
         return None
 
+    def focal_source(self, topic: str = DEFAULT_CAMERA_INFO_TOPIC) -> str:
+        """Where :meth:`camera_focal_px` reads the focal length, for log lines and JSON."""
+        return f"bag {topic}"
+
     def depth_stamps(self) -> np.ndarray:
         """(F,) int64 header stamps of the depth images, sorted (a first pass over the depth topic)."""
         return np.sort(np.asarray([d.stamp_ns for d in self.depth_frames()], dtype=np.int64))

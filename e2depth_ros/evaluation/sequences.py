@@ -1,10 +1,12 @@
 """Which bags an evaluation scores, and what each one is (lighting, layout, speed).
 
-A simulated dataset (``e2depth simulate --format both`` or ``mcap``) lists its
-sequences in ``dataset.json`` with their split, and each sequence directory holds
-``meta.json`` next to its ``bag/``: the evaluation groups scores by those
-fields.  Any other rosbag2 directory, ``.mcap``/``.db3`` file or ROS 1 bag is
-scored as given, with unknown metadata (or the ``meta.json`` beside it, if any).
+A simulated dataset lists its sequences in ``dataset.json`` with their split, and
+each sequence directory holds ``meta.json`` next to its ``bag/`` (``--format both``
+or ``mcap``) or its shard files (``events.npz``, ``depth.npz``): the bag is replayed
+where there is one, else the shard (:mod:`~e2depth_ros.evaluation.shard_source`),
+and scores are grouped by the metadata's fields.  Any other rosbag2 directory,
+``.mcap``/``.db3`` file or ROS 1 bag is scored as given, with unknown metadata (or
+the ``meta.json`` beside it, if any).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from e2depth_ros.errors import ConfigError
+from e2depth_ros.evaluation.shard_source import is_shard
 
 __all__ = ["SPLITS", "UNKNOWN", "EvalSequence", "find_sequences"]
 
@@ -74,11 +77,10 @@ def _dataset_sequences(root: Path, split: str) -> list[EvalSequence]:
         seq_dir = root / str(entry.get("path", ""))
         bag = seq_dir / "bag"
         if not (bag / "metadata.yaml").is_file():
-            msg = (
-                f"sequence {seq_dir} has no bag to replay: generate the dataset with "
-                "`e2depth simulate --format both` (or mcap)"
-            )
-            raise ConfigError(msg)
+            if not is_shard(seq_dir):
+                msg = f"sequence {seq_dir} has neither a bag nor a complete shard (events.npz, depth.npz, meta.json)"
+                raise ConfigError(msg)
+            bag = seq_dir
         meta_path = seq_dir / "meta.json"
         meta = _read_json(meta_path) if meta_path.is_file() else entry
         out.append(_described(f"{root.name}/{entry.get('name', seq_dir.name)}", bag, root.name, meta))
@@ -98,9 +100,9 @@ def _single_bag(path: Path) -> EvalSequence:
 
 
 def find_sequences(paths: Iterable[str | Path], split: str = "test") -> list[EvalSequence]:
-    """The sequences to score: ``split`` of every dataset directory, and every bag given directly.
+    """The sequences to score: ``split`` of every dataset directory, and every bag or shard given directly.
 
-    Raises ConfigError for a missing path, an unknown split, a dataset without bags,
+    Raises ConfigError for a missing path, an unknown split, a sequence with neither bag nor shard,
     a bag given twice, or nothing to score.
     """
     if split not in SPLITS:

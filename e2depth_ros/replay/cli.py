@@ -28,7 +28,9 @@ log = logging.getLogger("e2depth.replay")
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="e2depth replay", description=__doc__)
-    p.add_argument("bag", type=Path, help="rosbag2 directory, .mcap/.db3 file, or ROS 1 .bag")
+    p.add_argument(
+        "bag", type=Path, help="rosbag2 directory, .mcap/.db3 file, ROS 1 .bag, or a simulator shard directory"
+    )
     p.add_argument("--checkpoint", type=Path, help="our or an official checkpoint (default: the shipped model)")
     p.add_argument("--events-topic", default=DEFAULT_EVENTS_TOPIC)
     p.add_argument("--depth-topic", default=DEFAULT_DEPTH_TOPIC)

@@ -35,10 +35,11 @@ from e2depth_ros.evaluation.bag import (
     DEFAULT_DEPTH_TOPIC,
     DEFAULT_EVENTS_TOPIC,
     DepthImage,
-    GroundTruthBag,
+    EventMessage,
 )
 from e2depth_ros.evaluation.frame_windows import FrameWindows
 from e2depth_ros.evaluation.metrics import CUTOFFS_M, MetricAccumulator
+from e2depth_ros.evaluation.shard_source import SHARD_EVENTS, EventChunk, open_ground_truth
 from e2depth_ros.replay.matching import Match, TimestampMatcher
 from e2depth_ros.types import EventBatch
 
@@ -212,8 +213,8 @@ def replay_bag(
     window_events = _WindowEvents(matcher.retain_ns) if on_frame is not None else None
     scorer = _Scorer(max_depth, cfg.crop_ymax, cfg.keep_predictions, cfg.max_frames, on_frame, window_events)
     window_ns = round(cfg.window_ms * 1e6)
-    with GroundTruthBag(path, events_topic=cfg.events_topic, depth_topic=cfg.depth_topic) as bag:
-        result = ReplayResult(str(path), cfg.sync, bag.events_type)
+    with open_ground_truth(path, events_topic=cfg.events_topic, depth_topic=cfg.depth_topic) as bag:
+        result = ReplayResult(str(path), cfg.sync, bag.events_type or SHARD_EVENTS)
         frame_sync = cfg.sync == "frames"
         camera = CameraSetup.resolve(
             mode=cfg.canonical_camera,
@@ -222,7 +223,7 @@ def replay_bag(
             focal_px=cfg.focal_px,
             focal_source="--focal-px",
             camera_focal_px=bag.camera_focal_px(cfg.camera_info_topic) if not cfg.focal_px else None,
-            camera_source=f"bag {cfg.camera_info_topic}",
+            camera_source=bag.focal_source(cfg.camera_info_topic),
             splat=cfg.splat,
         )
         pipeline = DepthPipeline(
@@ -234,9 +235,11 @@ def replay_bag(
             camera=camera,
         )
 
-        def windows_of(raw: bytes) -> list:
+        def windows_of(item: EventMessage | EventChunk) -> list:
+            if isinstance(item, EventChunk):
+                return pipeline.ingest_batch(item.batch)
             try:
-                return pipeline.ingest(raw)
+                return pipeline.ingest(item.raw)
             except DecodeError as err:
                 log.warning("skipping a malformed event message: %s", err)
                 return []
@@ -258,7 +261,7 @@ def replay_bag(
                 result.gt_frames += 1
                 scorer.add(matcher.add_ground_truth(item.stamp_ns, item.depth_m))
             else:
-                infer(windows_of(item.raw))
+                infer(windows_of(item))
         else:
             infer(pipeline.flush())
     scorer.add(matcher.finish())

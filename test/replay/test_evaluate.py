@@ -61,10 +61,13 @@ def test_find_sequences_rejects_what_it_cannot_score(dataset: Path, tmp_path: Pa
         find_sequences([dataset, find_sequences([dataset])[0].bag])
     shards = tmp_path / "shards"
     assert simulate(["--out", str(shards), "--fixture", "--sequences", "1", "--split", "test", "--quiet"]) == 0
-    with pytest.raises(ConfigError, match="no bag to replay"):
-        find_sequences([shards])
     with pytest.raises(ConfigError, match="no val sequences"):
         find_sequences([shards], "val")
+    (only,) = find_sequences([shards])
+    assert only.bag == shards / "test" / "seq_000" and only.name == "shards/seq_000"  # the shard itself
+    (only.bag / "depth.npz").unlink()
+    with pytest.raises(ConfigError, match="neither a bag nor a complete shard"):
+        find_sequences([shards])
 
 
 def test_constant_baseline_scores_known_values() -> None:
@@ -131,3 +134,33 @@ def test_evaluate_cli_errors_are_one_line(dataset: Path, tmp_path: Path, capsys:
     assert evaluate([str(tmp_path / "nowhere")]) == 1
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("e2depth evaluate: error:")]
     assert len(lines) == 3
+
+
+def test_a_shard_scores_exactly_as_its_bag(dataset: Path, checkpoint: Path) -> None:
+    """Shard-only sets (the simulator's validation sets) go through the same pipeline as bags."""
+    from e2depth_ros.evaluation.cli import evaluate
+    from e2depth_ros.evaluation.sequences import EvalSequence
+    from e2depth_ros.model import DepthEstimator
+
+    estimator = DepthEstimator.from_checkpoint(checkpoint)
+    seqs = find_sequences([dataset], "all")
+    as_shards = [EvalSequence(s.name, s.bag.parent, s.dataset, s.lighting, s.layout) for s in seqs]
+    from_bags = evaluate(seqs, estimator, constant_m=8.0)
+    from_shards = evaluate(as_shards, estimator, constant_m=8.0)
+    for bag_row, shard_row in zip(from_bags, from_shards, strict=True):
+        assert shard_row["frames_scored"] == bag_row["frames_scored"] > 0
+        assert shard_row["input_focal_px"] == pytest.approx(bag_row["input_focal_px"])
+        assert shard_row["metrics"] == bag_row["metrics"] and shard_row["constant"] == bag_row["constant"]
+
+
+def test_a_corrupted_shard_is_a_one_line_replay_error(dataset: Path, tmp_path: Path, capsys) -> None:
+    import shutil
+
+    from e2depth_ros.replay.cli import main as replay
+
+    shard = tmp_path / "seq"
+    shutil.copytree(find_sequences([dataset])[0].bag.parent, shard, ignore=shutil.ignore_patterns("bag"))
+    (shard / "events.npz").write_bytes(b"PK\x03\x04 truncated")
+    assert replay([str(shard), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("e2depth replay: error: ") and "events.npz: not a readable shard archive" in err[-1]
