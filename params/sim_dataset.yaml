@@ -76,6 +76,30 @@ datasets:
     lighting: random
     camera_height: [1.0, 2.4]
     variety: 2
+  # fresh widened-world scenes for training phase 10 (continued from e2depth_sim_v4 on these alone, so
+  # that every training sample is unseen): mostly the DAVIS346 geometry, where night needs it
+  davis346_c:
+    seed: 2034
+    sequences: 8
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: train
+  half_e:
+    seed: 2033
+    sequences: 12
+    seconds: 8
+    width: 173
+    height: 130
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: train
   # held-out test sequences at the DAVIS346 geometry, one per lighting condition, as mcap bags for
   # `e2depth replay` (each is a one-sequence dataset: its single sequence sits in train/)
   test346_day:
@@ -208,6 +232,42 @@ datasets:
     variety: 2
     split: test
     format: both
+  # validation at the DAVIS346 geometry, two widened-world sequences per lighting condition, as
+  # shards (`e2depth evaluate` reads them): the 173 x 130 val sets misjudged night at 346 x 260 twice,
+  # so the next selection rule scores these too
+  val346_day:
+    seed: 2050
+    sequences: 2
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: day
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: val
+  val346_dusk:
+    seed: 2051
+    sequences: 2
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: dusk
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: val
+  val346_night:
+    seed: 2052
+    sequences: 2
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: night
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: val
   # the test sequence of `half` (index 11) rendered again at 346 x 260: the same scene, trajectory and
   # lighting with twice the focal length (f is drawn as U(190, 230) x width / 346): checks that the
   # canonical camera makes the depth independent of the sensor's pixel scale
