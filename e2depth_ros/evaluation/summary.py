@@ -78,7 +78,8 @@ def group_means(rows: Iterable[tuple[str, Mapping[str, float]]]) -> dict[str, di
     by_group: dict[str, list[Mapping[str, float]]] = {}
     for group, values in rows:
         by_group.setdefault(group, []).append(values)
-        by_group.setdefault("all", []).append(values)
+        if group != "all":
+            by_group.setdefault("all", []).append(values)
     out = {}
     for group in sorted(by_group, key=lambda g: (g == "all", g)):
         members = by_group[group]

@@ -31,7 +31,7 @@ log = logging.getLogger("e2depth.train")
 
 CSV_COLUMNS = (
     "kind", "step", "epoch", "loss", "si", "grad", "lr", "samples_per_s", "elapsed_s",
-    "abs_rel", "rmse", "delta1", "official_abs_rel", "frames",
+    "abs_rel", "rmse", "delta1", "official_abs_rel", "frames", "seq_abs_rel", "seq_delta1",
 )  # fmt: skip
 
 
@@ -86,7 +86,8 @@ class RunMonitor:
         if path.is_file():
             with path.open(newline="") as fh:
                 reader = csv.DictReader(fh)
-                if tuple(reader.fieldnames or ()) == CSV_COLUMNS:
+                # an older run's file (fewer columns) is kept too: its rows leave the new columns empty
+                if reader.fieldnames and set(reader.fieldnames) <= set(CSV_COLUMNS):
                     kept = [r for r in reader if r["step"] and int(r["step"]) <= self.start_step]
         self._csv = path.open("w", newline="")
         self._writer = csv.DictWriter(self._csv, CSV_COLUMNS)
@@ -128,11 +129,13 @@ class RunMonitor:
         m = val["metric"]["all"]
         row = {"kind": "val", "step": step, "abs_rel": m["abs_rel"], "rmse": m["rmse"], "delta1": m["delta1"],
                "official_abs_rel": val["official"]["all"]["abs_rel"], "frames": val["frames"],
+               "seq_abs_rel": val.get("sequence_mean", {}).get("abs_rel", math.nan),
+               "seq_delta1": val.get("sequence_mean", {}).get("delta1", math.nan),
                "elapsed_s": round(time.perf_counter() - self.t0, 3)}  # fmt: skip
         self.val_rows.append(row)
         self._row(row)
         if self.writer is not None:
-            for k in ("abs_rel", "rmse", "delta1", "official_abs_rel"):
+            for k in ("abs_rel", "rmse", "delta1", "official_abs_rel", "seq_abs_rel", "seq_delta1"):
                 self.writer.add_scalar(f"val/{k}", row[k], step)
         self.draw(previews, step)
 

@@ -34,6 +34,7 @@ from e2depth_ros.camera import ModelCamera
 from e2depth_ros.depth_encoding import DepthEncoding
 from e2depth_ros.errors import ConfigError
 from e2depth_ros.evaluation.metrics import MetricAccumulator
+from e2depth_ros.evaluation.summary import group_means, headline
 from e2depth_ros.model.checkpoint import atomic_torch_save, save_checkpoint
 from e2depth_ros.model.estimator import DepthEstimator
 from e2depth_ros.model.network import E2DepthNet
@@ -261,32 +262,41 @@ class Trainer:
 
         Inference goes through :class:`~e2depth_ros.model.DepthEstimator` (fp32), the
         same padding and depth conversion as the node and replay.  Returns
-        ``{"official": {group: {metric: value}}, "metric": {...}, "frames": n, "step": s}``;
-        ``previews`` frames of the first sequence (evenly spaced) are kept in :attr:`previews`.
+        ``{"official": {group: {metric: value}}, "metric": {...}, "sequence_mean": {...}, "frames": n,
+        "step": s}``: ``official`` and ``metric`` pool every frame, ``sequence_mean`` is the mean over
+        sequences of each one's metric-flavour :data:`~e2depth_ros.evaluation.summary.SUMMARY_KEYS`
+        (the model cards' selection rule and ``e2depth evaluate``'s; a long sequence does not
+        outweigh the others).  ``previews`` frames of the first sequence (evenly spaced) are kept
+        in :attr:`previews`.
         """
         estimator = DepthEstimator(
             self.model, device=self.device, precision="fp32", encoding=self.encoding, camera=self.camera
         )
         accs = {f: MetricAccumulator(f, max_depth=self.encoding.max_depth) for f in ("official", "metric")}
+        per_sequence = []
         frames = 0
         self.previews = []
         for si, seq in enumerate(sequences):
             estimator.reset()
+            own = MetricAccumulator("metric", max_depth=self.encoding.max_depth)
             n = len(seq) if max_frames <= 0 else min(len(seq), max_frames)
             keep = set(np.linspace(0, n - 1, previews).round().astype(int).tolist()) if si == 0 and previews else set()
             for i in range(n):
                 voxels = np.array(seq.voxels[i])  # a copy: the cache maps its files read-only
                 _, depth = estimator.step(voxels)
                 gt = np.array(seq.depth_m[i])
-                for acc in accs.values():
+                for acc in (*accs.values(), own):
                     acc.add(depth, gt)
                 if i in keep:
                     self.previews.append({"voxels": voxels, "pred_m": depth, "gt_m": gt, "label": f"frame {i}"})
                 frames += 1
             seq.release()
+            if own.frames:
+                per_sequence.append(headline({"metric": own.result()}))
         return {
             "official": accs["official"].result(),
             "metric": accs["metric"].result(),
+            "sequence_mean": group_means(("all", h) for h in per_sequence).get("all", {}),
             "frames": frames,
             "step": self.step,
         }
@@ -407,14 +417,19 @@ class Trainer:
         val = None
         if self.is_main:
             val = self.validate(val_sequences, max_frames=self.config.val_frames, previews=PREVIEW_FRAMES)
-            score = val["metric"]["all"]["abs_rel"]
+            seq_mean = val["sequence_mean"]
+            score = seq_mean.get("abs_rel", math.nan)
             log.info(
-                "step %d validation: abs_rel %.4f rmse %.3f m delta1 %.3f (metric flavour, %d frames)",
+                "step %d validation: abs_rel %.4f rmse %.3f m delta1 %.3f (metric flavour, %d frames); "
+                "mean over %d sequences: abs_rel %.4f delta1 %.3f",
                 self.step,
-                score,
+                val["metric"]["all"]["abs_rel"],
                 val["metric"]["all"]["rmse"],
                 val["metric"]["all"]["delta1"],
                 val["frames"],
+                int(seq_mean.get("sequences", 0)),
+                score,
+                seq_mean.get("delta1", math.nan),
             )
             if (
                 self.out_dir is not None

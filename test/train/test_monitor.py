@@ -95,7 +95,9 @@ def test_metrics_csv_has_every_logged_step_and_validation(run: dict) -> None:
         ("train", 1), ("train", 2), ("val", 2), ("train", 3), ("train", 4), ("val", 4),
     ]  # fmt: skip
     for r in rows:
-        keys = ("loss", "si", "grad", "samples_per_s") if r["kind"] == "train" else ("abs_rel", "rmse", "delta1")
+        keys = ("loss", "si", "grad", "samples_per_s")
+        if r["kind"] == "val":
+            keys = ("abs_rel", "rmse", "delta1", "seq_abs_rel", "seq_delta1")
         assert all(np.isfinite(float(r[k])) for k in keys)
 
 
@@ -131,3 +133,28 @@ def test_a_resumed_run_keeps_the_rows_up_to_its_start_and_drops_later_ones(run: 
     with (out / "metrics.csv").open(newline="") as fh:
         rows = [(r["kind"], int(r["step"])) for r in csv.DictReader(fh)]
     assert rows == [("train", 1), ("train", 2), ("val", 2), ("train", 3)]
+
+
+def test_a_metrics_csv_of_an_older_version_is_kept_on_resume(run: dict, tmp_path: Path) -> None:
+    """Rows written before the ``seq_*`` columns existed survive a resume, with those cells empty."""
+    import shutil
+
+    from e2depth_ros.model import load_checkpoint
+
+    out = tmp_path / "old"
+    shutil.copytree(run["out"], out)
+    with (out / "metrics.csv").open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    old_columns = [c for c in rows[0] if not c.startswith("seq_")]
+    with (out / "metrics.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, old_columns, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    ckpt = out / "checkpoint-step000002.pt"
+    trainer = Trainer(load_checkpoint(ckpt).model, WORKER["config"](batch=2, steps=1), out_dir=out, progress="lines")
+    assert trainer.load_optimizer(ckpt)
+    trainer.fit(WORKER["dataset"]())
+    with (out / "metrics.csv").open(newline="") as fh:
+        kept = list(csv.DictReader(fh))
+    assert [(r["kind"], int(r["step"])) for r in kept] == [("train", 1), ("train", 2), ("val", 2), ("train", 3)]
+    assert kept[2]["seq_abs_rel"] == "" and kept[2]["abs_rel"] == rows[2]["abs_rel"]

@@ -195,3 +195,21 @@ def test_cosine_learning_rate_follows_absolute_steps_across_a_resume(sequence: F
     assert again.optimizer.param_groups[0]["lr"] == pytest.approx(config.lr_at(4))
     with pytest.raises(ConfigError, match="lr_cosine needs 0 <= A < B"):
         TrainConfig(lr_cosine=(5, 5))
+
+
+def test_validation_reports_the_mean_over_sequences_next_to_the_pooled_frames(sequence: FrameSequence) -> None:
+    """A short val sequence weighs as much as a long one in ``sequence_mean`` (the cards' rule), not in pooling."""
+    events, depth, stamps = moving_edge_events(np.random.default_rng(5), frames=4)
+    depth *= 3.0  # a far wall: another error level than ``sequence``
+    short = sequence_from_events("short", events, depth, stamps)
+    torch.manual_seed(2)
+    trainer = Trainer(E2DepthNet(ModelConfig(base_num_channels=4)), TrainConfig(steps=1, log_every=0))
+    both = trainer.validate([sequence, short])
+    alone = [trainer.validate([s])["metric"]["all"] for s in (sequence, short)]
+    mean = both["sequence_mean"]
+    assert mean["sequences"] == 2
+    for key in ("abs_rel", "rmse", "delta1"):
+        assert mean[key] == pytest.approx((alone[0][key] + alone[1][key]) / 2)
+    pooled = (alone[0]["abs_rel"] * F + alone[1]["abs_rel"] * 4) / (F + 4)
+    assert both["metric"]["all"]["abs_rel"] == pytest.approx(pooled)
+    assert abs(mean["abs_rel"] - pooled) > 1e-4  # the two rules differ here
