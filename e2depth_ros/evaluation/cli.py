@@ -26,6 +26,7 @@ from e2depth_ros.evaluation.summary import (
     format_groups,
     group_means,
     headline,
+    markdown_groups,
 )
 
 __all__ = ["build_parser", "evaluate", "main"]
@@ -61,6 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
     p.add_argument("--output", type=Path, help="write every sequence's metrics and the groups as JSON here")
+    p.add_argument("--markdown", type=Path, help="write the group table as Markdown here (for a model card)")
     p.add_argument("--quiet", action="store_true", help="no tables on stdout")
     return p
 
@@ -153,10 +155,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.output:
         args.output.parent.mkdir(parents=True, exist_ok=True)
         args.output.write_text(json.dumps(doc, indent=1))
+    columns = {"model": groups["model"], f"constant {args.constant_m:g} m": groups["constant"]}
+    if args.markdown:
+        args.markdown.parent.mkdir(parents=True, exist_ok=True)
+        args.markdown.write_text(markdown_groups(columns) + "\n")
     if not args.quiet:
         print(_sequence_table(rows) + "\n")
         print(f"mean over sequences by {key}; constant = {args.constant_m:g} m everywhere")
-        print(format_groups({"model": groups["model"], f"constant {args.constant_m:g} m": groups["constant"]}))
+        print(format_groups(columns))
         if args.output:
             print(f"results written to {args.output}")
     return 0

@@ -23,6 +23,7 @@ __all__ = [
     "format_groups",
     "group_means",
     "headline",
+    "markdown_groups",
 ]
 
 #: the constant of the shipped model card's baseline: the median valid depth of the
@@ -112,4 +113,26 @@ def format_groups(columns: Mapping[str, Mapping[str, Mapping[str, float]]], pape
         lines.append(f"{group:<10} {seqs:>4} " + " | ".join(cells(columns[n][group]) for n in names))
     if paper:
         lines.append(f"{'paper Town10':<15} " + cells(PAPER_TOWN10))
+    return "\n".join(lines)
+
+
+def _md_cells(values: Mapping[str, float]) -> list[str]:
+    cutoffs = " / ".join(f"{values.get(f'mae_{c:g}m', math.nan):.2f}" for c in CUTOFFS_M)
+    return [f"{values.get('abs_rel', math.nan):.3f}", f"{values.get('rmse', math.nan):.2f}",
+            f"{values.get('delta1', math.nan):.3f}", cutoffs]  # fmt: skip
+
+
+def markdown_groups(columns: Mapping[str, Mapping[str, Mapping[str, float]]]) -> str:
+    """The :func:`format_groups` table in Markdown (for model cards): abs_rel, RMSE, δ1, 10/20/30 m errors."""
+    names = list(columns)
+    cutoffs = "/".join(f"{c:g}" for c in CUTOFFS_M)
+    head = ["group", "sequences"]
+    for n in names:
+        head += [f"{n}: abs_rel", "RMSE (m)", "δ1", f"mean abs err {cutoffs} m"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for group in columns[names[0]] if names else ():
+        row = [group, str(int(columns[names[0]][group].get("sequences", 0)))]
+        for n in names:
+            row += _md_cells(columns[n][group])
+        lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)

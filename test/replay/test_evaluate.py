@@ -101,7 +101,8 @@ def test_evaluate_cli_matches_replay_and_an_independent_constant(
 
     out = tmp_path / "eval.json"
     args = [str(dataset), "--split", "all", "--checkpoint", str(checkpoint), "--constant-m", "7.5"]
-    assert evaluate([*args, "--output", str(out)]) == 0
+    md = tmp_path / "groups.md"
+    assert evaluate([*args, "--output", str(out), "--markdown", str(md)]) == 0
     table = capsys.readouterr().out
     assert "paper Town10" in table and "constant 7.5 m" in table
     doc = json.loads(out.read_text())
@@ -118,6 +119,10 @@ def test_evaluate_cli_matches_replay_and_an_independent_constant(
         assert row["constant"]["abs_rel"] == pytest.approx(float(np.nanmean(abs_rel)), rel=1e-9)
     lightings = sorted({r["lighting"] for r in rows})
     assert list(doc["groups"]["model"]) == [*lightings, "all"]
+    md_rows = md.read_text().splitlines()[2:]
+    assert [r.split(" | ")[0].lstrip("| ") for r in md_rows] == [*lightings, "all"]
+    all_row = md_rows[-1].split(" | ")
+    assert all_row[1] == "3" and float(all_row[2]) == pytest.approx(doc["groups"]["model"]["all"]["abs_rel"], abs=5e-4)
     for group, values in doc["groups"]["model"].items():
         members = [r for r in rows if group in ("all", r["lighting"])]
         assert values["sequences"] == len(members)
