@@ -202,3 +202,17 @@ def ros_spawn(ros_env: dict[str, str]) -> Iterator[Callable[..., RosProcess]]:
     yield spawn
     for proc in reversed(started):
         proc.stop()
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A saved checkpoint (our layout) of a seeded random E2DepthNet with 4 base channels."""
+    import torch
+
+    from e2depth_ros.model import E2DepthNet, ModelConfig, save_checkpoint
+
+    torch.manual_seed(7)
+    model = E2DepthNet(ModelConfig(base_num_channels=4))
+    path = tmp_path_factory.mktemp("ckpt") / "tiny.pth.tar"
+    save_checkpoint(path, model, meta={"purpose": "tests"})
+    return path

@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 from e2depth_ros.errors import E2DepthError
+from e2depth_ros.evaluation.runtime import add_runtime_arguments, torch_threads
 from e2depth_ros.evaluation.sequences import SPLITS, EvalSequence, find_sequences
 from e2depth_ros.evaluation.summary import (
     DEFAULT_CONSTANT_M,
@@ -56,11 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--sync", choices=("frames", "fixed"), default="frames", help="as e2depth replay (default frames)")
     p.add_argument("--max-frames", type=int, default=0, help="score at most N frames per sequence (0 = all)")
-    p.add_argument(
-        "--precision", default="fp32", help="fp32 (reference), auto (by CPU features, as the node) or a fast path"
-    )
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
+    add_runtime_arguments(p)
     p.add_argument("--output", type=Path, help="write every sequence's metrics and the groups as JSON here")
     p.add_argument("--markdown", type=Path, help="write the group table as Markdown here (for a model card)")
     p.add_argument("--quiet", action="store_true", help="no tables on stdout")
@@ -126,7 +123,6 @@ def main(argv: list[str] | None = None) -> int:
             msg = f"--constant-m must be a positive depth in metres, got {args.constant_m}"
             raise E2DepthError(msg)
         sequences = find_sequences(args.paths, args.split)
-        from e2depth_ros.evaluation.runtime import torch_threads
         from e2depth_ros.model import DepthEstimator
         from e2depth_ros.model.shipped import require_checkpoint
 

@@ -18,7 +18,7 @@ from e2depth_ros.camera.cli import add_camera_arguments
 from e2depth_ros.errors import E2DepthError
 from e2depth_ros.evaluation.bag import DEFAULT_DEPTH_TOPIC, DEFAULT_EVENTS_TOPIC
 from e2depth_ros.evaluation.metrics import format_table
-from e2depth_ros.evaluation.runtime import torch_threads
+from e2depth_ros.evaluation.runtime import add_runtime_arguments, torch_threads
 from e2depth_ros.replay.runner import SYNC_MODES, ReplayConfig, ReplayResult, replay_bag, save_predictions
 
 __all__ = ["build_parser", "main", "report"]
@@ -50,11 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--crop-ymax", type=int, default=0, help="score only the top N rows (official --crop_ymax)")
     p.add_argument("--max-frames", type=int, default=0, help="stop after N scored frames (0 = whole bag)")
     add_camera_arguments(p)
-    p.add_argument(
-        "--precision", default="fp32", help="fp32 (reference), auto (by CPU features, as the node) or a fast path"
-    )
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
+    add_runtime_arguments(p)
     p.add_argument("--output", type=Path, help="write the result as JSON here")
     p.add_argument("--save-predictions", type=Path, help="write matched predictions and GT to this .npz")
     p.add_argument(

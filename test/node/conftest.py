@@ -81,17 +81,3 @@ def _write_calibration_fixture():
 @pytest.fixture(scope="session")
 def scene() -> SimpleNamespace:
     return SimpleNamespace(moving_bar=moving_bar, split=split_by_time, width=WIDTH, height=HEIGHT, ms=MS)
-
-
-@pytest.fixture(scope="session")
-def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory):
-    """A saved checkpoint (our layout) of a seeded random E2DepthNet with 4 base channels."""
-    import torch
-
-    from e2depth_ros.model import E2DepthNet, ModelConfig, save_checkpoint
-
-    torch.manual_seed(7)
-    model = E2DepthNet(ModelConfig(base_num_channels=4))
-    path = tmp_path_factory.mktemp("ckpt") / "tiny.pth.tar"
-    save_checkpoint(path, model, meta={"purpose": "node tests"})
-    return path

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from e2depth_ros.errors import ConfigError
 from e2depth_ros.evaluation.metrics import frame_metrics
@@ -24,16 +23,6 @@ def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("evalsim") / "fx"
     assert simulate(["--out", str(root), "--fixture", "--format", "both", "--quiet"]) == 0
     return root
-
-
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from e2depth_ros.model import E2DepthNet, ModelConfig, save_checkpoint
-
-    torch.manual_seed(3)
-    path = tmp_path_factory.mktemp("evalckpt") / "tiny.pt"
-    save_checkpoint(path, E2DepthNet(ModelConfig(base_num_channels=4)))
-    return path
 
 
 def test_find_sequences_follows_the_split_and_the_metadata(dataset: Path) -> None:
@@ -94,13 +83,13 @@ def test_group_means_average_sequences_not_pixels() -> None:
 
 
 def test_evaluate_cli_matches_replay_and_an_independent_constant(
-    dataset: Path, checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+    dataset: Path, tiny_checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:
     from e2depth_ros.evaluation.cli import main as evaluate
     from e2depth_ros.replay.cli import main as replay
 
     out = tmp_path / "eval.json"
-    args = [str(dataset), "--split", "all", "--checkpoint", str(checkpoint), "--constant-m", "7.5"]
+    args = [str(dataset), "--split", "all", "--checkpoint", str(tiny_checkpoint), "--constant-m", "7.5"]
     md = tmp_path / "groups.md"
     assert evaluate([*args, "--output", str(out), "--markdown", str(md)]) == 0
     table = capsys.readouterr().out
@@ -110,7 +99,7 @@ def test_evaluate_cli_matches_replay_and_an_independent_constant(
     assert len(rows) == 3 and doc["constant_m"] == 7.5 and doc["precision"] == "fp32"
     for row in rows:
         single, pairs = tmp_path / "replay.json", tmp_path / "pairs.npz"
-        replay_args = ["--checkpoint", str(checkpoint), "--output", str(single), "--save-predictions", str(pairs)]
+        replay_args = ["--checkpoint", str(tiny_checkpoint), "--output", str(single), "--save-predictions", str(pairs)]
         assert replay([row["bag"], *replay_args, "--quiet"]) == 0
         assert json.loads(single.read_text())["metrics"] == row["metrics"]
         gt_frames = np.load(pairs)["gt_m"]
@@ -141,13 +130,13 @@ def test_evaluate_cli_errors_are_one_line(dataset: Path, tmp_path: Path, capsys:
     assert len(lines) == 3
 
 
-def test_a_shard_scores_exactly_as_its_bag(dataset: Path, checkpoint: Path) -> None:
+def test_a_shard_scores_exactly_as_its_bag(dataset: Path, tiny_checkpoint: Path) -> None:
     """Shard-only sets (the simulator's validation sets) go through the same pipeline as bags."""
     from e2depth_ros.evaluation.cli import evaluate
     from e2depth_ros.evaluation.sequences import EvalSequence
     from e2depth_ros.model import DepthEstimator
 
-    estimator = DepthEstimator.from_checkpoint(checkpoint)
+    estimator = DepthEstimator.from_checkpoint(tiny_checkpoint)
     seqs = find_sequences([dataset], "all")
     as_shards = [EvalSequence(s.name, s.bag.parent, s.dataset, s.lighting, s.layout) for s in seqs]
     from_bags = evaluate(seqs, estimator, constant_m=8.0)
