@@ -100,6 +100,30 @@ datasets:
     camera_height: [1.0, 2.4]
     variety: 2
     split: train
+  # more fresh scenes for phase 11 (phase 10's 20 sequences held 2 open layouts, and it lost accuracy
+  # on an open test scene): the same recipe with new seeds
+  davis346_d:
+    seed: 2035
+    sequences: 8
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: train
+  half_f:
+    seed: 2036
+    sequences: 12
+    seconds: 8
+    width: 173
+    height: 130
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: train
   # held-out test sequences at the DAVIS346 geometry, one per lighting condition, as mcap bags for
   # `e2depth replay` (each is a one-sequence dataset: its single sequence sits in train/)
   test346_day:
