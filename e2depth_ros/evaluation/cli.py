@@ -19,7 +19,7 @@ from pathlib import Path
 
 from e2depth_ros.errors import E2DepthError
 from e2depth_ros.evaluation.runtime import add_runtime_arguments, torch_threads
-from e2depth_ros.evaluation.sequences import SPLITS, EvalSequence, find_sequences
+from e2depth_ros.evaluation.sequences import SPLITS, UNKNOWN, EvalSequence, find_sequences
 from e2depth_ros.evaluation.summary import (
     DEFAULT_CONSTANT_M,
     SUMMARY_KEYS,
@@ -119,9 +119,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.max_frames < 0:
             msg = f"--max-frames must be >= 0, got {args.max_frames}"
             raise E2DepthError(msg)
-        if not args.constant_m > 0:
-            msg = f"--constant-m must be a positive depth in metres, got {args.constant_m}"
-            raise E2DepthError(msg)
+        ConstantBaseline.check(args.constant_m)
         sequences = find_sequences(args.paths, args.split)
         from e2depth_ros.model import DepthEstimator
         from e2depth_ros.model.shipped import require_checkpoint
@@ -136,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"e2depth evaluate: error: {err}", file=sys.stderr)
         return 1
     key = args.group_by
-    groups = {column: group_means((r[key] or "unknown", r[column]) for r in rows) for column in ("model", "constant")}
+    groups = {column: group_means((r[key] or UNKNOWN, r[column]) for r in rows) for column in ("model", "constant")}
     doc = {
         "checkpoint": str(args.checkpoint),
         "precision": estimator.precision,

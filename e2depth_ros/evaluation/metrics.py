@@ -178,12 +178,19 @@ class MetricAccumulator:
     def add(self, pred_m: np.ndarray, gt_m: np.ndarray) -> dict[str, dict[str, float]]:
         """Score one frame, remember it and return its metrics."""
         m = frame_metrics(pred_m, gt_m, self.flavour, max_depth=self.max_depth, cutoffs=self.cutoffs)
+        self.record(m)
+        return m
+
+    def record(self, m: dict[str, dict[str, float]]) -> None:
+        """Remember one frame's metrics already computed by an accumulator of the same settings.
+
+        Lets a per-sequence accumulator share the frames of a pooled one without scoring them twice.
+        """
         self.frames += 1
         for group, values in m.items():
             store = self._per_group.setdefault(group, {k: [] for k in METRIC_KEYS})
             for k, v in values.items():
                 store[k].append(v)
-        return m
 
     def result(self) -> dict[str, dict[str, float]]:
         """Mean over frames per group and metric, plus ``frames`` and ``frames_empty``."""

@@ -38,11 +38,6 @@ class EvalSequence:
     layout: str = UNKNOWN
     mean_speed_mps: float | None = None
 
-    def group(self, key: str) -> str:
-        """The value of ``key`` (``lighting``, ``layout`` or ``dataset``) this sequence is grouped under."""
-        value = getattr(self, key)
-        return str(value) if value else UNKNOWN
-
 
 def _read_json(path: Path) -> dict:
     try:

@@ -13,6 +13,7 @@ from collections.abc import Iterable, Mapping
 
 import numpy as np
 
+from e2depth_ros.errors import ConfigError
 from e2depth_ros.evaluation.metrics import CUTOFFS_M, MetricAccumulator
 
 __all__ = [
@@ -51,18 +52,19 @@ class ConstantBaseline:
     """Scores ``depth_m`` everywhere against the same ground truth the model is scored on."""
 
     def __init__(self, depth_m: float = DEFAULT_CONSTANT_M, max_depth: float = 80.0) -> None:
-        if not (math.isfinite(depth_m) and depth_m > 0):
-            msg = f"the constant baseline needs a positive depth in metres, got {depth_m}"
-            raise ValueError(msg)
-        self.depth_m = float(depth_m)
+        self.depth_m = self.check(depth_m)
         self._acc = MetricAccumulator("metric", max_depth=max_depth, cutoffs=CUTOFFS_M)
+
+    @staticmethod
+    def check(depth_m: float) -> float:
+        """``depth_m`` as a float; ConfigError unless it is a finite positive depth (a CLI checks it up front)."""
+        if not (math.isfinite(depth_m) and depth_m > 0):
+            msg = f"the constant baseline needs a finite positive depth in metres, got {depth_m}"
+            raise ConfigError(msg)
+        return float(depth_m)
 
     def add(self, gt_m: np.ndarray) -> None:
         self._acc.add(np.full(np.shape(gt_m), self.depth_m, np.float32), gt_m)
-
-    @property
-    def frames(self) -> int:
-        return self._acc.frames
 
     def result(self) -> dict[str, float]:
         """Its :data:`SUMMARY_KEYS` (NaN before any frame)."""

@@ -129,8 +129,8 @@ class RunMonitor:
         m = val["metric"]["all"]
         row = {"kind": "val", "step": step, "abs_rel": m["abs_rel"], "rmse": m["rmse"], "delta1": m["delta1"],
                "official_abs_rel": val["official"]["all"]["abs_rel"], "frames": val["frames"],
-               "seq_abs_rel": val.get("sequence_mean", {}).get("abs_rel", math.nan),
-               "seq_delta1": val.get("sequence_mean", {}).get("delta1", math.nan),
+               "seq_abs_rel": val["sequence_mean"].get("abs_rel", math.nan),
+               "seq_delta1": val["sequence_mean"].get("delta1", math.nan),
                "elapsed_s": round(time.perf_counter() - self.t0, 3)}  # fmt: skip
         self.val_rows.append(row)
         self._row(row)

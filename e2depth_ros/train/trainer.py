@@ -285,8 +285,8 @@ class Trainer:
                 voxels = np.array(seq.voxels[i])  # a copy: the cache maps its files read-only
                 _, depth = estimator.step(voxels)
                 gt = np.array(seq.depth_m[i])
-                for acc in (*accs.values(), own):
-                    acc.add(depth, gt)
+                accs["official"].add(depth, gt)
+                own.record(accs["metric"].add(depth, gt))
                 if i in keep:
                     self.previews.append({"voxels": voxels, "pred_m": depth, "gt_m": gt, "label": f"frame {i}"})
                 frames += 1

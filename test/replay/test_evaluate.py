@@ -70,6 +70,8 @@ def test_constant_baseline_scores_known_values() -> None:
     assert math.isnan(got["mae_10m"])  # no ground truth below 10 m
     with pytest.raises(ValueError, match="positive depth"):
         ConstantBaseline(0.0)
+    with pytest.raises(ValueError, match="positive depth"):
+        ConstantBaseline(math.inf)
 
 
 def test_group_means_average_sequences_not_pixels() -> None:
@@ -125,9 +127,10 @@ def test_evaluate_cli_errors_are_one_line(dataset: Path, tmp_path: Path, capsys:
     bad.write_bytes(b"not a checkpoint")
     assert evaluate([str(dataset), "--checkpoint", str(bad)]) == 1
     assert evaluate([str(dataset), "--constant-m", "-1"]) == 1
+    assert evaluate([str(dataset), "--constant-m", "inf"]) == 1
     assert evaluate([str(tmp_path / "nowhere")]) == 1
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("e2depth evaluate: error:")]
-    assert len(lines) == 3
+    assert len(lines) == 4
 
 
 def test_a_shard_scores_exactly_as_its_bag(dataset: Path, tiny_checkpoint: Path) -> None:
