@@ -20,9 +20,12 @@ AMENT_EXECUTABLES = ("depth_node", "depth_lifecycle_node", "train", "replay", "e
 
 
 def _console_scripts() -> list[str]:
-    """``name = module:main`` lines from the dispatcher's table (stdlib-only module, read by path)."""
+    """``name = e2depth_ros.cli:name`` lines, checked against the dispatcher's table (stdlib-only, read by path)."""
     commands = runpy.run_path(str(HERE / PACKAGE / "cli.py"))["COMMANDS"]
-    return ["e2depth = e2depth_ros.cli:main", *(f"{name} = {commands[name][0]}" for name in AMENT_EXECUTABLES)]
+    missing = sorted(set(AMENT_EXECUTABLES) - set(commands))
+    if missing:
+        raise SystemExit(f"setup.py: AMENT_EXECUTABLES not in e2depth_ros/cli.py COMMANDS: {missing}")
+    return ["e2depth = e2depth_ros.cli:main", *(f"{name} = e2depth_ros.cli:{name}" for name in AMENT_EXECUTABLES)]
 
 
 def _files(pattern: str) -> list[str]:

@@ -1,8 +1,10 @@
 """``e2depth <subcommand>``: one dispatcher for every executable of the package.
 
-The same ``main`` functions are installed as ament executables in
-``lib/e2depth_ros/`` so that ``ros2 run e2depth_ros <exe>`` and ``e2depth <exe>``
-run identical code.
+The ament executables in ``lib/e2depth_ros/`` are entry points of this module
+too (``depth_node = e2depth_ros.cli:depth_node``), so that ``ros2 run e2depth_ros
+<exe>`` and ``e2depth <exe>`` run identical code, and a Ctrl-C while a command is
+still importing torch and rclpy (seconds) ends it with one line and exit code 130
+instead of a traceback.
 """
 
 from __future__ import annotations
@@ -10,7 +12,10 @@ from __future__ import annotations
 import importlib
 import sys
 
-__all__ = ["COMMANDS", "main"]
+__all__ = ["COMMANDS", "EXIT_INTERRUPTED", "main"]
+
+#: exit code of a command interrupted by Ctrl-C before it could handle it (the shell's 128 + SIGINT)
+EXIT_INTERRUPTED = 130
 
 #: subcommand -> ("module:function", one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -55,7 +60,19 @@ def main(argv: list[str] | None = None) -> int:
     if name not in COMMANDS:
         print(f"e2depth: unknown subcommand {name!r}\n{_usage()}", file=sys.stderr)
         return 2
-    return int(resolve(name)(rest) or 0)
+    try:
+        return int(resolve(name)(rest) or 0)
+    except KeyboardInterrupt:
+        print(f"{name}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def __getattr__(name: str):
+    """``e2depth_ros.cli:<subcommand>``: the console-script entry point of one subcommand (PEP 562)."""
+    if name in COMMANDS:
+        return lambda: main([name, *sys.argv[1:]])
+    msg = f"module {__name__!r} has no attribute {name!r}"
+    raise AttributeError(msg)
 
 
 if __name__ == "__main__":

@@ -17,7 +17,7 @@ or any ``lifecycle_msgs/srv/ChangeState`` client) drives it:
 
 ``~/stats`` and ``/diagnostics`` are published in every state with the lifecycle state.
 Exit codes as ``depth_node``: 2 only for a parameter override of the wrong type or
-range at startup (rclpy rejects those at declaration); 0 otherwise.
+range at startup (rclpy rejects those at declaration), 130 for a Ctrl-C during its imports; 0 otherwise.
 """
 
 from __future__ import annotations

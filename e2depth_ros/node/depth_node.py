@@ -6,7 +6,8 @@ managed ``depth_lifecycle_node``.  See ``docs/node.md`` for topics, QoS, timing
 semantics and the backlog policy.
 
 Exit codes: 0 on Ctrl-C / SIGTERM / shutdown, 2 on a bad parameter or checkpoint
-(one line on stderr naming it).
+(one line on stderr naming it), 130 on a Ctrl-C while the executable still imports
+its modules (see :mod:`e2depth_ros.cli`).
 """
 
 from __future__ import annotations

@@ -76,8 +76,9 @@ def test_executables_sit_in_lib_and_only_the_dispatcher_on_path() -> None:
     for name in AMENT_EXECUTABLES:
         script = lib / name
         assert os.access(script, os.X_OK), script
-        module, func = commands[name][0].split(":")
-        assert re.search(rf"^from {re.escape(module)} import {func}$", script.read_text(), re.M), script
+        assert name in commands, name
+        # through the dispatcher, which turns a Ctrl-C during the heavy imports into one line
+        assert re.search(rf"^from e2depth_ros\.cli import {name}$", script.read_text(), re.M), script
         assert not (VENV / "bin" / name).exists(), f"{name} should not be on the venv's PATH"
     assert os.access(VENV / "bin" / "e2depth", os.X_OK)
 
