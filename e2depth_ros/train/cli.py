@@ -94,6 +94,11 @@ def build_parser() -> argparse.ArgumentParser:
     data.add_argument(
         "--focal-jitter", type=float, default=0.0, help="zoom clips by U(1-j, 1+j): focal-length augmentation"
     )
+    data.add_argument(
+        "--supervise-from-motion",
+        action="store_true",
+        help="no loss on a clip's frames before the camera first moves in it (unobservable from a zero state)",
+    )
     add_camera_arguments(p)
     model = p.add_argument_group("model")
     model.add_argument("--base-channels", type=int, default=32, help="base_num_channels (official 32)")
@@ -357,6 +362,7 @@ def _train(args: argparse.Namespace, argv: list[str], ctx) -> dict:
         seed=args.seed,
         multiple=model.config.pad_multiple,
         focal_jitter=args.focal_jitter,
+        supervise_from_motion=args.supervise_from_motion,
     )
     config = TrainConfig(
         steps=args.steps,
@@ -395,6 +401,7 @@ def _train(args: argparse.Namespace, argv: list[str], ctx) -> dict:
             "crop": args.crop,
             "scale": args.scale,
             "focal_jitter": args.focal_jitter,
+            "supervise_from_motion": args.supervise_from_motion,
             "camera": [s.meta.get("camera") for s in train_seqs],
         },
         "init": origin,

@@ -31,6 +31,7 @@ from e2depth_ros.camera import CameraSetup, CanonicalCamera, voxel_builder
 from e2depth_ros.depth_encoding import DepthEncoding
 from e2depth_ros.errors import BagError, ConfigError
 from e2depth_ros.evaluation.frame_windows import FrameWindows
+from e2depth_ros.train.standstill import leading_still, still_frames
 from e2depth_ros.types import EventBatch
 
 __all__ = [
@@ -353,6 +354,9 @@ class ClipDataset(torch.utils.data.Dataset):
     official validation transform (centre crop, no flip).  ``focal_jitter`` j > 0 zooms
     each training clip by a factor in ``[1 - j, 1 + j]`` (a crop of ``crop / zoom`` px
     resized to ``crop``), as if the focal length were off by that much.
+    ``supervise_from_motion`` masks the targets (NaN) of a clip's frames before its first
+    moving one (:mod:`~e2depth_ros.train.standstill`): their depth is unobservable from a
+    zero state.
     """
 
     def __init__(
@@ -369,6 +373,7 @@ class ClipDataset(torch.utils.data.Dataset):
         seed: int = 0,
         multiple: int = 8,
         focal_jitter: float = 0.0,
+        supervise_from_motion: bool = False,
     ) -> None:
         self.sequences = list(sequences)
         if not 0.0 <= focal_jitter < 0.5:
@@ -400,6 +405,8 @@ class ClipDataset(torch.utils.data.Dataset):
         if not self.index:
             msg = f"no sequence has {seq_len} frames (lengths {[len(s) for s in self.sequences]})"
             raise ConfigError(msg)
+        #: per sequence, the frames the camera stood still for (None: every frame supervised)
+        self.still = [still_frames(seq.depth_m) for seq in self.sequences] if supervise_from_motion else None
 
     def output_size(self) -> tuple[int, int]:
         """(h, w) of the tensors handed to the network."""
@@ -438,6 +445,8 @@ class ClipDataset(torch.utils.data.Dataset):
         frames = slice(start, start + self.seq_len)
         voxels = torch.from_numpy(np.array(seq.voxels[frames, :, rows, cols], dtype=np.float32))  # a copy
         target = torch.from_numpy(self.encoding.to_log(seq.depth_m[frames, rows, cols]).astype(np.float32))[:, None]
+        if self.still is not None:
+            target[: leading_still(self.still[si], start, self.seq_len)] = float("nan")
         seq.release()  # all of it: the kernel maps neighbouring pages too (fault-around); ~0.04 ms for 2 GB
         if flip:
             voxels, target = voxels.flip(-1), target.flip(-1)

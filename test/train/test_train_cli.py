@@ -36,11 +36,12 @@ def _args(sim_root: Path, out: Path, *extra: str) -> list[str]:
 def test_train_cli_on_shards_writes_checkpoint_with_provenance(sim_root: Path, tmp_path: Path, capsys) -> None:
     from e2depth_ros.train.cli import main
 
-    assert main(_args(sim_root, tmp_path / "run", "--si-lambda", "0.5")) == 0
+    assert main(_args(sim_root, tmp_path / "run", "--si-lambda", "0.5", "--supervise-from-motion")) == 0
     assert "trained 3 steps" in capsys.readouterr().out
     loaded = load_checkpoint(tmp_path / "run" / "last.pt")
     meta = loaded.meta
     assert meta["steps"] == 3 and meta["train_config"]["si_lambda"] == 0.5
+    assert meta["data"]["supervise_from_motion"] is True
     assert meta["data"]["train"] and meta["data"]["val"]  # the val/ split was found and used
     assert str(sim_root) in meta["data"]["dataset_json_sha256"]
     assert meta["metrics"]["metric"]["all"]["frames"] > 0
