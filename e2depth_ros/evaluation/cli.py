@@ -4,8 +4,10 @@ Every sequence is replayed as ``e2depth replay`` does (one window per ground-tru
 frame by default, the canonical camera from the bag's camera_info, metric flavour),
 next to a constant-depth baseline scored on the same frames.  The table gives the mean
 over sequences per lighting condition (or layout, or dataset) and over all, with the
-paper's DENSE Town10 level below; ``--output`` writes every sequence's full metrics
-as JSON.  This is how the model cards' tables are made.  Exit code 1 with a one-line
+paper's DENSE Town10 level below, then the model's scores on the frames where the
+camera moves and where it stands still (read off the ground truth,
+:mod:`~e2depth_ros.evaluation.standstill`); ``--output`` writes every sequence's full
+metrics as JSON.  This is how the model cards' tables are made.  Exit code 1 with a one-line
 message for a bad dataset, bag or checkpoint, or a sequence with no frame scored.
 """
 
@@ -20,6 +22,7 @@ from pathlib import Path
 from e2depth_ros.errors import E2DepthError
 from e2depth_ros.evaluation.runtime import add_runtime_arguments, torch_threads
 from e2depth_ros.evaluation.sequences import SPLITS, UNKNOWN, EvalSequence, find_sequences
+from e2depth_ros.evaluation.standstill import MOTION_STATES, MotionScores
 from e2depth_ros.evaluation.summary import (
     DEFAULT_CONSTANT_M,
     SUMMARY_KEYS,
@@ -67,14 +70,20 @@ def build_parser() -> argparse.ArgumentParser:
 def evaluate(
     sequences: list[EvalSequence], estimator: object, *, constant_m: float, sync: str = "frames", max_frames: int = 0
 ) -> list[dict]:
-    """Replay and score each sequence; one row per sequence with its ``model`` and ``constant`` values."""
+    """Replay and score each sequence; one row per sequence with its ``model``, ``constant`` and ``motion`` values."""
     from e2depth_ros.replay.runner import ReplayConfig, replay_bag
 
     config = ReplayConfig(sync=sync, max_frames=max_frames)
     rows = []
     for seq in sequences:
         baseline = ConstantBaseline(constant_m, max_depth=estimator.encoding.max_depth)
-        result = replay_bag(seq.bag, estimator, config, on_frame=lambda match, _events, b=baseline: b.add(match.gt_m))
+        motion = MotionScores(max_depth=estimator.encoding.max_depth)
+
+        def on_frame(match, _events, baseline=baseline, motion=motion) -> None:
+            baseline.add(match.gt_m)
+            motion.add(match.pred_m, match.gt_m)
+
+        result = replay_bag(seq.bag, estimator, config, on_frame=on_frame)
         if result.frames_scored == 0:
             msg = f"{seq.name}: no ground-truth frame could be matched to a prediction ({seq.bag})"
             raise E2DepthError(msg)
@@ -90,6 +99,7 @@ def evaluate(
                 "frames_scored": result.frames_scored,
                 "model": headline(result.metrics),
                 "constant": baseline.result(),
+                "motion": motion.result(),
                 "metrics": result.metrics,
             }
         )
@@ -135,6 +145,11 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     key = args.group_by
     groups = {column: group_means((r[key] or UNKNOWN, r[column]) for r in rows) for column in ("model", "constant")}
+    # a sequence without a stop has no still frame: it is left out of the still means, not averaged in as NaN
+    motion = {
+        state: group_means((r[key] or UNKNOWN, r["motion"][state]) for r in rows if r["motion"][state]["frames"])
+        for state in MOTION_STATES
+    }
     doc = {
         "checkpoint": str(args.checkpoint),
         "precision": estimator.precision,
@@ -144,19 +159,25 @@ def main(argv: list[str] | None = None) -> int:
         "group_by": key,
         "summary_keys": list(SUMMARY_KEYS),
         "groups": groups,
+        "motion_groups": motion,
         "sequences": rows,
     }
     if args.output:
         args.output.parent.mkdir(parents=True, exist_ok=True)
         args.output.write_text(json.dumps(doc, indent=1))
     columns = {"model": groups["model"], f"constant {args.constant_m:g} m": groups["constant"]}
+    # one table per state: each counts its own sequences
+    motion_tables = [{f"model, {state} frames": motion[state]} for state in MOTION_STATES if motion[state]]
     if args.markdown:
         args.markdown.parent.mkdir(parents=True, exist_ok=True)
-        args.markdown.write_text(markdown_groups(columns) + "\n")
+        tables = [markdown_groups(columns), *(markdown_groups(t) for t in motion_tables)]
+        args.markdown.write_text("\n\n".join(tables) + "\n")
     if not args.quiet:
         print(_sequence_table(rows) + "\n")
         print(f"mean over sequences by {key}; constant = {args.constant_m:g} m everywhere")
         print(format_groups(columns))
+        for table in motion_tables:
+            print("\n" + format_groups(table, paper=False))
         if args.output:
             print(f"results written to {args.output}")
     return 0

@@ -31,7 +31,7 @@ from e2depth_ros.camera import CameraSetup, CanonicalCamera, voxel_builder
 from e2depth_ros.depth_encoding import DepthEncoding
 from e2depth_ros.errors import BagError, ConfigError
 from e2depth_ros.evaluation.frame_windows import FrameWindows
-from e2depth_ros.train.standstill import leading_still, still_frames
+from e2depth_ros.evaluation.standstill import leading_still, still_frames
 from e2depth_ros.types import EventBatch
 
 __all__ = [
@@ -355,7 +355,7 @@ class ClipDataset(torch.utils.data.Dataset):
     each training clip by a factor in ``[1 - j, 1 + j]`` (a crop of ``crop / zoom`` px
     resized to ``crop``), as if the focal length were off by that much.
     ``supervise_from_motion`` masks the targets (NaN) of a clip's frames before its first
-    moving one (:mod:`~e2depth_ros.train.standstill`): their depth is unobservable from a
+    moving one (:mod:`~e2depth_ros.evaluation.standstill`): their depth is unobservable from a
     zero state.
     """
 

@@ -12,6 +12,7 @@ import pytest
 from e2depth_ros.errors import ConfigError
 from e2depth_ros.evaluation.metrics import frame_metrics
 from e2depth_ros.evaluation.sequences import find_sequences
+from e2depth_ros.evaluation.standstill import still_frames
 from e2depth_ros.evaluation.summary import ConstantBaseline, group_means
 
 
@@ -108,9 +109,15 @@ def test_evaluate_cli_matches_replay_and_an_independent_constant(
         assert len(gt_frames) == row["frames_scored"] > 0
         abs_rel = [frame_metrics(np.full_like(g, 7.5), g)["all"]["abs_rel"] for g in gt_frames]
         assert row["constant"]["abs_rel"] == pytest.approx(float(np.nanmean(abs_rel)), rel=1e-9)
+        # the motion split partitions the same frames, as still_frames reads the saved ground truth
+        still = still_frames(gt_frames)
+        assert [row["motion"][s]["frames"] for s in ("moving", "still")] == [(~still).sum(), still.sum()]
+        preds = np.load(pairs)["pred_m"]
+        model = np.array([frame_metrics(p, g)["all"]["abs_rel"] for p, g in zip(preds, gt_frames, strict=True)])
+        assert row["motion"]["moving"]["abs_rel"] == pytest.approx(float(np.nanmean(model[~still])), rel=1e-9)
     lightings = sorted({r["lighting"] for r in rows})
     assert list(doc["groups"]["model"]) == [*lightings, "all"]
-    md_rows = md.read_text().splitlines()[2:]
+    md_rows = md.read_text().split("\n\n")[0].splitlines()[2:]
     assert [r.split(" | ")[0].lstrip("| ") for r in md_rows] == [*lightings, "all"]
     all_row = md_rows[-1].split(" | ")
     assert all_row[1] == "3" and float(all_row[2]) == pytest.approx(doc["groups"]["model"]["all"]["abs_rel"], abs=5e-4)
@@ -118,6 +125,7 @@ def test_evaluate_cli_matches_replay_and_an_independent_constant(
         members = [r for r in rows if group in ("all", r["lighting"])]
         assert values["sequences"] == len(members)
         assert values["abs_rel"] == pytest.approx(np.mean([r["model"]["abs_rel"] for r in members]))
+    assert doc["motion_groups"]["moving"]["all"]["sequences"] == 3 and "model, moving frames" in table
 
 
 def test_evaluate_cli_errors_are_one_line(dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
+from e2depth_ros.evaluation.standstill import leading_still, still_frames
 from e2depth_ros.train.data import ClipDataset, FrameSequence
-from e2depth_ros.train.standstill import leading_still, still_frames
 
 H, W = 24, 32
 
@@ -55,3 +56,19 @@ def test_clips_starting_at_a_stop_are_supervised_from_the_first_motion() -> None
         assert torch.equal(a["target"][lead:].nan_to_num(-1), b["target"][lead:].nan_to_num(-1)), item
     # clips starting at frames 4..8 begin inside the stop, which ends at frame 9
     assert [leading_still(masked.still[0], s, 4) for s in range(3, 9)] == [0, 4, 4, 3, 2, 1]
+
+
+def test_motion_scores_split_a_sequence_into_moving_and_still_frames() -> None:
+    from e2depth_ros.evaluation.metrics import frame_metrics
+    from e2depth_ros.evaluation.standstill import MotionScores
+
+    depth = drive_stop_drive()
+    pred = depth * np.linspace(0.8, 1.3, len(depth), dtype=np.float32)[:, None, None]  # worse and worse
+    scores = MotionScores()
+    states = [scores.add(p, g) for p, g in zip(pred, depth, strict=True)]
+    assert states == ["still" if s else "moving" for s in still_frames(depth)]
+    result = scores.result()
+    assert (result["moving"]["frames"], result["still"]["frames"]) == (7, 5)
+    per_frame = np.array([frame_metrics(p, g)["all"]["abs_rel"] for p, g in zip(pred, depth, strict=True)])
+    assert result["still"]["abs_rel"] == pytest.approx(per_frame[4:9].mean())
+    assert np.isnan(MotionScores().result()["still"]["abs_rel"])
