@@ -124,6 +124,30 @@ datasets:
     camera_height: [1.0, 2.4]
     variety: 2
     split: train
+  # open layouts only (parking lots, fields) for phase 14: phase 10's 20 sequences held 2 and it lost accuracy
+  # on an open test scene through a depth-scale bias; c + e + these two hold 12 open of 30
+  davis346_e:
+    seed: 2037
+    sequences: 4
+    seconds: 6
+    width: 346
+    height: 260
+    layout: open
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: train
+  half_g:
+    seed: 2038
+    sequences: 6
+    seconds: 8
+    width: 173
+    height: 130
+    layout: open
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: train
   # held-out test sequences at the DAVIS346 geometry, one per lighting condition, as mcap bags for
   # `e2depth replay` (each is a one-sequence dataset: its single sequence sits in train/)
   test346_day:
