@@ -148,6 +148,29 @@ datasets:
     camera_height: [1.0, 2.4]
     variety: 2
     split: train
+  # more fresh scenes of the recipe's own layout mix for phase 15 (continued from e2depth_sim_v5 with phase 14's sets)
+  davis346_f:
+    seed: 2039
+    sequences: 6
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: train
+  half_h:
+    seed: 2040
+    sequences: 8
+    seconds: 8
+    width: 173
+    height: 130
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: train
   # held-out test sequences at the DAVIS346 geometry, one per lighting condition, as mcap bags for
   # `e2depth replay` (each is a one-sequence dataset: its single sequence sits in train/)
   test346_day:
