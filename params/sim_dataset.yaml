@@ -160,17 +160,6 @@ datasets:
     camera_height: [1.0, 2.4]
     variety: 2
     split: train
-  half_h:
-    seed: 2040
-    sequences: 8
-    seconds: 8
-    width: 173
-    height: 130
-    layout: random
-    lighting: random
-    camera_height: [1.0, 2.4]
-    variety: 2
-    split: train
   # held-out test sequences at the DAVIS346 geometry, one per lighting condition, as mcap bags for
   # `e2depth replay` (each is a one-sequence dataset: its single sequence sits in train/)
   test346_day:
