@@ -4,7 +4,7 @@ Why: with the small batches a CPU affords, validation of single checkpoints swin
 tens of percent from one save to the next; the mean of the last few checkpoints of one run
 (stochastic weight averaging, Izmailov et al. 2018) sits in the middle of that basin and is
 steadier than any one of them.  Every input must have the same architecture, depth
-encoding and camera; the output keeps them and records its inputs in ``meta``.
+encoding and canonical camera; the output keeps the first one's and records its inputs in ``meta``.
 """
 
 from __future__ import annotations
@@ -32,7 +32,8 @@ def average_checkpoints(paths: list[Path]) -> LoadedCheckpoint:
 
     ``meta["averaged_from"]`` lists each input's path, training step and weights sha256.
     Raises ConfigError when fewer than two are given or they differ in architecture,
-    depth encoding or camera (a mean over different models is meaningless).
+    depth encoding or canonical focal length (a mean over different models is meaningless).
+    Phases of one run may record different training sensor sizes; the first one's is kept.
     """
     if len(paths) < 2:
         msg = f"averaging needs at least two checkpoints, got {len(paths)}"
@@ -43,7 +44,7 @@ def average_checkpoints(paths: list[Path]) -> LoadedCheckpoint:
         for what, a, b in (
             ("architecture", first.config, other.config),
             ("depth encoding", first.encoding, other.encoding),
-            ("camera", first.camera, other.camera),
+            ("camera", _focal(first), _focal(other)),
         ):
             if a != b:
                 msg = f"{other.path}: {what} {b} differs from {first.path}'s {a}"
@@ -58,6 +59,11 @@ def average_checkpoints(paths: list[Path]) -> LoadedCheckpoint:
     first.model.load_state_dict(mean)
     sources = [{"path": c.path, "step": c.meta.get("steps"), "weights_sha256": c.sha256} for c in loaded]
     return dataclasses.replace(first, meta={**first.meta, "averaged_from": sources}, sha256="")
+
+
+def _focal(checkpoint: LoadedCheckpoint) -> float | None:
+    """The camera the weights compute in: its focal length (the training sensor size is informational)."""
+    return None if checkpoint.camera is None else checkpoint.camera.canonical_focal_px
 
 
 def build_parser() -> argparse.ArgumentParser:

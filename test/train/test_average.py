@@ -45,9 +45,20 @@ def test_different_models_are_not_averaged(tmp_path: Path, capsys: pytest.Captur
         average_checkpoints([a, _saved(tmp_path, 2, ModelConfig(base_num_channels=8))])
     with pytest.raises(ConfigError, match="camera"):
         average_checkpoints([a, _saved(tmp_path, 3, camera=None)])
+    with pytest.raises(ConfigError, match="camera"):
+        average_checkpoints([a, _saved(tmp_path, 4, camera=ModelCamera(64.0, CAMERA.sensor, "test"))])
     with pytest.raises(ConfigError, match="at least two"):
         average_checkpoints([a])
     out = tmp_path / "never.pt"
     assert main([str(a), str(tmp_path / "missing.pt"), "--out", str(out)]) == 1
     assert "e2depth average:" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_phases_with_different_training_sensors_average_and_keep_the_first_ones(tmp_path: Path) -> None:
+    """Two phases of one lineage on other data mixes record other sensor sizes, not another camera."""
+    a = _saved(tmp_path, 1)
+    b = _saved(tmp_path, 2, camera=ModelCamera(CAMERA.canonical_focal_px, (110, 83), "test"))
+    avg = average_checkpoints([a, b])
+    assert avg.camera == load_checkpoint(a).camera
+    assert len(avg.meta["averaged_from"]) == 2
