@@ -316,8 +316,10 @@ def main(argv: list[str] | None = None) -> int:
             extra = [a for a in ("--quiet",) if getattr(args, a[2:])]
             if args.workers is not None:
                 extra += ["--workers", str(args.workers)]
-            for name, sub in select_datasets(recipe_argvs(args.config, args.out, extra), args.datasets).items():
-                log.warning("simulate recipe %s: dataset %s", args.config, name)
+            selected = select_datasets(recipe_argvs(args.config, args.out, extra), args.datasets)
+            for i, (name, sub) in enumerate(selected.items(), 1):
+                if not args.quiet:  # progress, like the bar below it: not a warning
+                    print(f"e2depth simulate: dataset {name} ({i}/{len(selected)}) of {args.config}", file=sys.stderr)
                 run(build_parser().parse_args(sub))
             return 0
         if args.datasets is not None:

@@ -43,3 +43,17 @@ def test_unknown_recipe_option_is_an_error(tmp_path: Path) -> None:
     bad.write_text("datasets:\n  a:\n    sequences: 1\n    colour: red\n")
     with pytest.raises(E2DepthError, match="unknown option 'colour'"):
         recipe_argvs(bad, tmp_path, [])
+
+
+@pytest.mark.parametrize("quiet", [False, True])
+def test_recipe_names_each_dataset_on_the_progress_stream_not_as_a_warning(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], quiet: bool
+) -> None:
+    recipe = tmp_path / "r.yaml"
+    recipe.write_text("datasets:\n  tiny:\n    fixture: true\n    sequences: 1\n    seconds: 0.2\n    workers: 1\n")
+    out = tmp_path / "data"
+    assert main(["--config", str(recipe), "--out", str(out), *(["--quiet"] if quiet else [])]) == 0
+    assert (out / "tiny" / "dataset.json").is_file()
+    err = capsys.readouterr().err
+    assert "WARNING" not in err
+    assert ("dataset tiny (1/1)" in err) is not quiet
