@@ -328,6 +328,44 @@ datasets:
     camera_height: [1.0, 2.4]
     variety: 2
     split: val
+  # sequences 2-5 of the val346 seeds, so that with them each lighting condition has six: phases 17 and 18
+  # showed that two per condition cannot separate checkpoints that differ by 0.01 in abs_rel
+  val346_day_b:
+    seed: 2050
+    first_index: 2
+    sequences: 4
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: day
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: val
+  val346_dusk_b:
+    seed: 2051
+    first_index: 2
+    sequences: 4
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: dusk
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: val
+  val346_night_b:
+    seed: 2052
+    first_index: 2
+    sequences: 4
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: night
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: val
   # the test sequence of `half` (index 11) rendered again at 346 x 260: the same scene, trajectory and
   # lighting with twice the focal length (f is drawn as U(190, 230) x width / 346): checks that the
   # canonical camera makes the depth independent of the sensor's pixel scale
