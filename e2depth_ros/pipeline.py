@@ -13,6 +13,9 @@ with the input focal length known and a model that records its training camera,
 events go into the canonical camera's grid and the depth comes back at the
 sensor's size (:meth:`set_input_focal`; ``CameraSetup.mode`` ``off`` disables it).
 
+An optional :class:`~e2depth_ros.standstill_hold.StandstillHold` stage skips the network on
+windows in which the camera stands still and repeats the last depth (``hold``).
+
 Call-order contract: ``ingest`` (and ``ingest_batch``, ``flush``, ``request_reset``,
 ``drop``) from one thread; ``infer`` from one (possibly other) thread, on windows
 in the order ``ingest`` returned them; a window that will never be inferred must
@@ -43,6 +46,7 @@ from msg_adapters import StreamDecoder
 
 if TYPE_CHECKING:
     from e2depth_ros.model import DepthEstimator
+    from e2depth_ros.standstill_hold import StandstillHold
 
 __all__ = ["DepthPipeline", "PipelineCounters", "Windower"]
 
@@ -73,7 +77,8 @@ class Windower(Protocol):
 class PipelineCounters:
     """Totals since construction.
 
-    ``windows == windows_inferred + windows_dropped + (windows not yet inferred)``.
+    ``windows == windows_inferred + windows_dropped + (windows not yet inferred)``;
+    ``windows_held`` of the inferred ones repeated the last depth (standstill hold).
     ``dropped_events`` adds the decoder's out-of-geometry events and the voxel
     builder's (events outside a configured ``width``/``height``); ``seq_gaps``
     counts EventPackets whose ``seq`` did not follow the previous one (lost messages).
@@ -86,6 +91,7 @@ class PipelineCounters:
     windows: int = 0
     windows_inferred: int = 0
     windows_dropped: int = 0
+    windows_held: int = 0
     state_resets: int = 0
     resets_by_reason: dict[str, int] = field(default_factory=dict)
     seq_gaps: int = 0
@@ -122,6 +128,7 @@ class DepthPipeline:
             per ground-truth frame through the very same pipeline.
         camera: canonical-camera settings; default ``auto`` with the estimator's training
             camera and no input focal length yet (so no transform until one is set).
+        hold: the standstill hold stage; None (default) steps the network on every window.
     """
 
     def __init__(
@@ -137,6 +144,7 @@ class DepthPipeline:
         event_mask: bool = False,
         windower: Windower | None = None,
         camera: CameraSetup | None = None,
+        hold: StandstillHold | None = None,
     ) -> None:
         est_bins = getattr(estimator, "num_bins", num_bins)
         if est_bins != num_bins:
@@ -167,6 +175,8 @@ class DepthPipeline:
         self._camera_setup = camera or CameraSetup(model=getattr(estimator, "camera", None))
         self._camera: CanonicalCamera | None = None
         self._stepped = False
+        self._hold = hold
+        self._last: tuple[np.ndarray, np.ndarray] | None = None  # (log depth, metres) of the last step
 
     # ---- ingest side ---------------------------------------------------------------------
 
@@ -316,22 +326,35 @@ class DepthPipeline:
             with self._lock:
                 self._counters.state_resets += 1
                 self._counters.resets_by_reason[key] = self._counters.resets_by_reason.get(key, 0) + 1
-        grid, dropped = self._builder.build(window)
-        log_depth, depth_m = self._estimator.step(grid)
-        if self._camera is not None:
-            log_depth = self._camera.to_sensor(log_depth)
-            depth_m = self._estimator.encoding.to_metric(log_depth).astype(np.float32, copy=False)
-        self._stepped = True
+        if reason is not None:
+            self._last = None
+            if self._hold is not None:
+                self._hold.reset()
+        quiet = self._hold is not None and self._hold.quiet(window, width, height)
+        held = quiet and self._last is not None
+        grid, dropped = self._builder.build(window)  # also on a held window: its dropped events count
+        if held:
+            log_depth, depth_m = (a.copy() for a in self._last)
+        else:
+            log_depth, depth_m = self._estimator.step(grid)
+            if self._camera is not None:
+                log_depth = self._camera.to_sensor(log_depth)
+                depth_m = self._estimator.encoding.to_metric(log_depth).astype(np.float32, copy=False)
+            self._stepped = True
+            if self._hold is not None:
+                self._last = (log_depth, depth_m)
         extras: dict = {
             "window_index": window.index,
             "t_start_ns": window.t_start_ns,
             "num_events": len(window.events),
             "reset": reason[0] if did_reset else None,
+            "held": held,
         }
         if self._event_mask:
             extras["event_mask"] = _event_mask(window.events, width, height)
         with self._lock:
             self._counters.windows_inferred += 1
+            self._counters.windows_held += int(held)
             self._counters.dropped_events += int(dropped)
         return DepthFrame(
             stamp_ns=window.t_end_ns,

@@ -22,6 +22,10 @@ depth_node:
     max_backlog_windows: 2           # latency bound ~ (2 + 1) x inference time when behind
     backlog_policy: drop_oldest
     reset_on_time_jump_s: 5.0
+    standstill_hold: true            # camera stopped (events fall to noise): repeat the last depth, keep the state
+    standstill_hold_ratio: 0.35      # quiet: structured events below this share of the recent level ...
+    standstill_hold_max_fraction: 0.7  # ... and under this share of the window's events (docs/node.md)
+    standstill_hold_max_s: 30.0
     publish_color: true
     stats_period_s: 5.0
     # canonical camera (docs/camera.md): the network runs in the shipped model's training camera

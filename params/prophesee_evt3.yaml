@@ -23,6 +23,10 @@ depth_node:
     max_backlog_windows: 1          # large sensors: keep latency low rather than queue
     backlog_policy: drop_oldest
     reset_on_time_jump_s: 5.0
+    standstill_hold: true            # camera stopped (events fall to noise): repeat the last depth, keep the state
+    standstill_hold_ratio: 0.35      # quiet: structured events below this share of the recent level ...
+    standstill_hold_max_fraction: 0.7  # ... and under this share of the window's events (docs/node.md)
+    standstill_hold_max_s: 30.0
     publish_color: true
     stats_period_s: 5.0
     # canonical camera (docs/camera.md): give the focal length in px of your lens (e.g. about 1000 px for

@@ -17,10 +17,11 @@ import argparse
 import json
 import logging
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 from e2depth_ros.errors import E2DepthError
-from e2depth_ros.evaluation.runtime import add_runtime_arguments, torch_threads
+from e2depth_ros.evaluation.runtime import add_runtime_arguments, hold_config, torch_threads
 from e2depth_ros.evaluation.sequences import SPLITS, UNKNOWN, EvalSequence, find_sequences
 from e2depth_ros.evaluation.standstill import MOTION_STATES, MotionScores
 from e2depth_ros.evaluation.summary import (
@@ -32,6 +33,7 @@ from e2depth_ros.evaluation.summary import (
     headline,
     markdown_groups,
 )
+from e2depth_ros.standstill_hold import HoldConfig
 
 __all__ = ["build_parser", "evaluate", "main"]
 
@@ -68,12 +70,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def evaluate(
-    sequences: list[EvalSequence], estimator: object, *, constant_m: float, sync: str = "frames", max_frames: int = 0
+    sequences: list[EvalSequence],
+    estimator: object,
+    *,
+    constant_m: float,
+    sync: str = "frames",
+    max_frames: int = 0,
+    hold: HoldConfig | None = None,
 ) -> list[dict]:
-    """Replay and score each sequence; one row per sequence with its ``model``, ``constant`` and ``motion`` values."""
+    """Replay and score each sequence; one row per sequence with its ``model``, ``constant`` and ``motion`` values.
+
+    ``hold``: the standstill hold stage's settings (None = every window steps the network).
+    """
     from e2depth_ros.replay.runner import ReplayConfig, replay_bag
 
-    config = ReplayConfig(sync=sync, max_frames=max_frames)
+    config = ReplayConfig(sync=sync, max_frames=max_frames, standstill_hold=hold)
     rows = []
     for seq in sequences:
         baseline = ConstantBaseline(constant_m, max_depth=estimator.encoding.max_depth)
@@ -97,6 +108,7 @@ def evaluate(
                 "mean_speed_mps": seq.mean_speed_mps,
                 "input_focal_px": result.camera.get("input_focal_px"),
                 "frames_scored": result.frames_scored,
+                "windows_held": result.pipeline.get("windows_held", 0),
                 "model": headline(result.metrics),
                 "constant": baseline.result(),
                 "motion": motion.result(),
@@ -135,10 +147,16 @@ def main(argv: list[str] | None = None) -> int:
         from e2depth_ros.model.shipped import require_checkpoint
 
         args.checkpoint = require_checkpoint(args.checkpoint)
+        hold = hold_config(args)
         estimator = DepthEstimator.from_checkpoint(args.checkpoint, device=args.device, precision=args.precision)
         with torch_threads(args.threads):
             rows = evaluate(
-                sequences, estimator, constant_m=args.constant_m, sync=args.sync, max_frames=args.max_frames
+                sequences,
+                estimator,
+                constant_m=args.constant_m,
+                sync=args.sync,
+                max_frames=args.max_frames,
+                hold=hold,
             )
     except E2DepthError as err:
         print(f"e2depth evaluate: error: {err}", file=sys.stderr)
@@ -156,6 +174,7 @@ def main(argv: list[str] | None = None) -> int:
         "split": args.split,
         "sync": args.sync,
         "constant_m": args.constant_m,
+        "standstill_hold": None if hold is None else asdict(hold),
         "group_by": key,
         "summary_keys": list(SUMMARY_KEYS),
         "groups": groups,

@@ -6,16 +6,41 @@ import argparse
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-__all__ = ["add_runtime_arguments", "torch_threads"]
+from e2depth_ros.standstill_hold import HoldConfig
+
+__all__ = ["add_runtime_arguments", "hold_config", "torch_threads"]
 
 
 def add_runtime_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--precision``, ``--device`` and ``--threads``, as replay and evaluate take them."""
+    """``--precision``, ``--device``, ``--threads`` and the standstill hold, as replay and evaluate take them."""
     parser.add_argument(
         "--precision", default="fp32", help="fp32 (reference), auto (by CPU features, as the node) or a fast path"
     )
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
+    defaults = HoldConfig()
+    hold = parser.add_argument_group("standstill hold (as the node's standstill_hold parameters)")
+    hold.add_argument(
+        "--standstill-hold",
+        choices=("on", "off"),
+        default="on",
+        help="on (default, as the node): repeat the last depth while the events fall to noise; off: step every window",
+    )
+    hold.add_argument("--hold-ratio", type=float, default=defaults.ratio, help="share of the recent motion level")
+    hold.add_argument(
+        "--hold-max-fraction", type=float, default=defaults.max_fraction, help="share of structured events"
+    )
+    hold.add_argument("--hold-max-s", type=float, default=defaults.max_hold_s, help="longest hold in seconds")
+
+
+def hold_config(args: argparse.Namespace) -> HoldConfig | None:
+    """The hold settings of :func:`add_runtime_arguments`'s options; None with ``--standstill-hold off``.
+
+    Raises ConfigError for values outside their ranges.
+    """
+    if args.standstill_hold == "off":
+        return None
+    return HoldConfig(ratio=args.hold_ratio, max_fraction=args.hold_max_fraction, max_hold_s=args.hold_max_s)
 
 
 @contextmanager

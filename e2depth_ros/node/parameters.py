@@ -26,6 +26,7 @@ from e2depth_ros.errors import ConfigError
 from e2depth_ros.model.precision import PRECISION_CHOICES
 from e2depth_ros.node.inference_worker import BACKLOG_POLICIES
 from e2depth_ros.node.qos import DEFAULT_EVENTS_DEPTH, RELIABILITY
+from e2depth_ros.standstill_hold import HoldConfig
 
 if TYPE_CHECKING:
     from rclpy.node import Node
@@ -48,6 +49,7 @@ __all__ = [
 DVS_EVENT_ARRAY = "dvs_msgs/msg/EventArray"
 EVENT_PACKET = "event_camera_msgs/msg/EventPacket"
 EVENTS_TYPES = ("auto", DVS_EVENT_ARRAY, EVENT_PACKET)
+HOLD_DEFAULTS = HoldConfig()
 _DEVICE_RE = re.compile(r"^(cpu|cuda(:\d+)?)$")
 _REJECTED_VALUE_RE = re.compile(r"Invalid parameter value \((.*?)\) for parameter")
 
@@ -108,6 +110,28 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("min_range_m", 0.0, "depth below this is published as NaN; 0 = D_min of the encoding", low=0.0, high=1e5),
     ParamSpec("max_range_m", 0.0, "depth above this is published as NaN; 0 = max_depth", low=0.0, high=1e5),
     ParamSpec("mask_no_events", False, "publish NaN at pixels that saw no event in the window"),
+    ParamSpec(
+        "standstill_hold",
+        True,
+        "while the camera stands still (events fall to noise), repeat the last depth and keep the network's state",
+    ),
+    ParamSpec(
+        "standstill_hold_ratio",
+        HOLD_DEFAULTS.ratio,
+        "a window is quiet below this share of the recent structured-event rate",
+        low=1e-3,
+        high=0.999,
+    ),
+    ParamSpec(
+        "standstill_hold_max_fraction",
+        HOLD_DEFAULTS.max_fraction,
+        "... and when under this share of its events have a neighbour event (noise, not edges)",
+        low=1e-3,
+        high=1.0,
+    ),
+    ParamSpec(
+        "standstill_hold_max_s", HOLD_DEFAULTS.max_hold_s, "longest hold (s) before stepping again", low=0.05, high=1e6
+    ),
     ParamSpec("max_backlog_windows", 2, "windows waiting for inference before the policy drops", low=1, high=10000),
     ParamSpec("backlog_policy", "drop_oldest", "which window a full backlog discards", choices=BACKLOG_POLICIES),
     ParamSpec(
@@ -167,6 +191,10 @@ class NodeConfig:
     min_range_m: float
     max_range_m: float
     mask_no_events: bool
+    standstill_hold: bool
+    standstill_hold_ratio: float
+    standstill_hold_max_fraction: float
+    standstill_hold_max_s: float
     max_backlog_windows: int
     backlog_policy: str
     reset_on_time_jump_s: float
@@ -194,6 +222,17 @@ class NodeConfig:
     @property
     def max_gap_ns(self) -> int:
         return round(self.reset_on_time_jump_s * 1e9)
+
+    @property
+    def hold(self) -> HoldConfig | None:
+        """The standstill hold stage's settings; None when it is off."""
+        if not self.standstill_hold:
+            return None
+        return HoldConfig(
+            ratio=self.standstill_hold_ratio,
+            max_fraction=self.standstill_hold_max_fraction,
+            max_hold_s=self.standstill_hold_max_s,
+        )
 
     @property
     def valid_range_m(self) -> tuple[float, float]:

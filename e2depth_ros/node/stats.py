@@ -156,6 +156,7 @@ def log_line(stats: dict, previous: dict | None, period_s: float) -> str:
     latency = f"latency p50 {lat50:.1f} ms p99 {lat99:.1f} ms" if lat50 is not None else "no depth yet"
     return (
         f"{delta('published') / period_s:.1f} depth/s, {delta('windows_dropped')} windows dropped, "
+        f"{delta('windows_held')} held (standstill), "
         f"{delta('decode_errors')} malformed messages, {delta('state_resets')} resets, {latency}, "
         f"backlog {stats.get('backlog', 0)}"
     )

@@ -18,7 +18,7 @@ from e2depth_ros.camera.cli import add_camera_arguments
 from e2depth_ros.errors import E2DepthError
 from e2depth_ros.evaluation.bag import DEFAULT_DEPTH_TOPIC, DEFAULT_EVENTS_TOPIC
 from e2depth_ros.evaluation.metrics import format_table
-from e2depth_ros.evaluation.runtime import add_runtime_arguments, torch_threads
+from e2depth_ros.evaluation.runtime import add_runtime_arguments, hold_config, torch_threads
 from e2depth_ros.replay.runner import SYNC_MODES, ReplayConfig, ReplayResult, replay_bag, save_predictions
 
 __all__ = ["build_parser", "main", "report"]
@@ -79,6 +79,9 @@ def report(result: ReplayResult) -> str:
             f"{cam.get('canonical_focal_px')} px, scale {cam.get('scale', 1.0):.4f}, network "
             f"{cam.get('network_resolution')}"
         )
+    held = result.pipeline.get("windows_held", 0)
+    hold = f"{held} of {result.predictions} windows held" if result.standstill_hold else "off"
+    head += f"\nstandstill hold: {hold}"
     return head + "\n" + format_table(result.metrics)
 
 
@@ -106,6 +109,7 @@ def main(argv: list[str] | None = None) -> int:
             canonical_focal_px=args.canonical_focal_px,
             camera_info_topic=args.camera_info_topic,
             splat=args.splat,
+            standstill_hold=hold_config(args),
         )
         pictures = None
         if args.video or args.frames:

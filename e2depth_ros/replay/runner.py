@@ -41,6 +41,7 @@ from e2depth_ros.evaluation.frame_windows import FrameWindows
 from e2depth_ros.evaluation.metrics import CUTOFFS_M, MetricAccumulator
 from e2depth_ros.evaluation.shard_source import SHARD_EVENTS, EventChunk, open_ground_truth
 from e2depth_ros.replay.matching import Match, TimestampMatcher
+from e2depth_ros.standstill_hold import HoldConfig, StandstillHold
 from e2depth_ros.types import EventBatch
 
 __all__ = ["SYNC_MODES", "FrameCallback", "ReplayConfig", "ReplayResult", "replay_bag", "save_predictions"]
@@ -61,7 +62,9 @@ class ReplayConfig:
     ``fixed``.  ``crop_ymax`` > 0 keeps only the top rows for scoring (official
     ``--crop_ymax``).  ``max_frames`` > 0 scores exactly that many frames (fewer if the bag has fewer) and stops.
     ``canonical_camera``, ``focal_px`` (0 = from ``camera_info_topic``), ``canonical_focal_px``
-    (0 = the checkpoint's) and ``splat`` configure the canonical-camera stage.
+    (0 = the checkpoint's) and ``splat`` configure the canonical-camera stage;
+    ``standstill_hold`` the :mod:`~e2depth_ros.standstill_hold` stage (default on, as in the
+    node; None steps the network on every window).
     """
 
     events_topic: str = DEFAULT_EVENTS_TOPIC
@@ -78,6 +81,7 @@ class ReplayConfig:
     canonical_focal_px: float = 0.0
     camera_info_topic: str = DEFAULT_CAMERA_INFO_TOPIC
     splat: str = "area"
+    standstill_hold: HoldConfig | None = field(default_factory=HoldConfig)
 
     def __post_init__(self) -> None:
         if self.canonical_camera not in CAMERA_MODES:
@@ -123,6 +127,7 @@ class ReplayResult:
     metrics: dict = field(default_factory=dict)
     pipeline: dict = field(default_factory=dict)
     camera: dict = field(default_factory=dict)
+    standstill_hold: dict | None = None
     predictions_kept: list[Match] = field(default_factory=list, repr=False)
 
     def as_dict(self) -> dict:
@@ -233,6 +238,7 @@ def replay_bag(
             num_bins=estimator.num_bins,
             windower=FrameWindows(bag.depth_stamps()) if frame_sync else None,
             camera=camera,
+            hold=StandstillHold(cfg.standstill_hold) if cfg.standstill_hold is not None else None,
         )
 
         def windows_of(item: EventMessage | EventChunk) -> list:
@@ -277,6 +283,7 @@ def replay_bag(
     result.decode_errors = counters.decode_errors
     result.predictions_kept = scorer.kept
     result.camera = pipeline.camera_description()
+    result.standstill_hold = asdict(cfg.standstill_hold) if cfg.standstill_hold is not None else None
     result.wall_s = time.perf_counter() - t0
     log.info(
         "replayed %s: %d predictions, %d/%d ground-truth frames scored in %.1f s",

@@ -43,6 +43,7 @@ from e2depth_ros.train.data import (
     shard_focal_px,
 )
 from e2depth_ros.train.progress import PROGRESS_CHOICES, resolve_progress
+from e2depth_ros.train.sampling import ShareMix
 from e2depth_ros.train.trainer import TrainConfig, Trainer
 
 __all__ = ["build_parser", "is_bag", "load_sources", "main"]
@@ -70,6 +71,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         default=None,
         help="validation roots (val/ split) or bags; default: the val/ split of the --data roots",
+    )
+    data.add_argument(
+        "--data-share",
+        nargs="+",
+        type=float,
+        metavar="W",
+        help="one weight per --data path: its share of each epoch's clips (normalised; "
+        "default: every clip equally likely, so a path's share is its clip count's)",
     )
     data.add_argument(
         "--cache-dir",
@@ -308,14 +317,21 @@ def run(args: argparse.Namespace, argv: list[str]) -> dict:
         ctx.shutdown()
 
 
-def _load_data(args: argparse.Namespace, setup: CameraSetup, ctx) -> tuple[list[FrameSequence], list[FrameSequence]]:
-    """Train and val sequences; rank 0 builds missing cache entries first, the others then map them."""
+def _load_data(
+    args: argparse.Namespace, setup: CameraSetup, ctx
+) -> tuple[list[FrameSequence], list[int], list[FrameSequence]]:
+    """Train sequences, the ``--data`` path index of each, and val sequences.
+
+    Rank 0 builds missing cache entries first, the others then map them.
+    """
     source_for = cache_sources(args.cache_dir, args.cache_verify)
     topics = {"events_topic": args.events_topic, "depth_topic": args.depth_topic}
     topics.update(camera=setup, camera_info_topic=args.camera_info_topic, source_for=source_for)
     if not ctx.is_main:
         ctx.barrier()
-    train_seqs = load_sources(args.data, "train", num_bins=args.num_bins, **topics)
+    per_path = [load_sources([path], "train", num_bins=args.num_bins, **topics) for path in args.data]
+    train_seqs = [seq for seqs in per_path for seq in seqs]
+    path_of = [i for i, seqs in enumerate(per_path) for _ in seqs]
     val_seqs: list[FrameSequence] = []
     if ctx.is_main:  # only rank 0 validates
         if args.val_data is None:
@@ -329,10 +345,24 @@ def _load_data(args: argparse.Namespace, setup: CameraSetup, ctx) -> tuple[list[
         for _, what in cache.events:
             counts[what.split(" ")[0]] = counts.get(what.split(" ")[0], 0) + 1
         log.info("voxel cache %s: %s", root, ", ".join(f"{n} {k}" for k, n in sorted(counts.items())) or "unused")
-    return train_seqs, val_seqs
+    return train_seqs, path_of, val_seqs
+
+
+def share_mix(args: argparse.Namespace, dataset: ClipDataset, path_of: list[int]) -> ShareMix | None:
+    """``--data-share`` as a :class:`ShareMix` over the dataset's clips (None without it)."""
+    if args.data_share is None:
+        return None
+    groups = [path_of[seq] for seq, _ in dataset.index]
+    mix = ShareMix(groups, args.data_share, names=[str(p) for p in args.data])
+    for line in mix.describe():
+        log.info("data share of %s", line)
+    return mix
 
 
 def _train(args: argparse.Namespace, argv: list[str], ctx) -> dict:
+    if args.data_share is not None and len(args.data_share) != len(args.data):
+        msg = f"--data-share needs one weight per --data path: {len(args.data)} paths, {len(args.data_share)} weights"
+        raise ConfigError(msg)
     torch.manual_seed(args.seed)
     model, encoding, origin, checkpoint_camera = _build_model(args)
     model_camera = training_camera(args, checkpoint_camera)
@@ -344,7 +374,7 @@ def _train(args: argparse.Namespace, argv: list[str], ctx) -> dict:
         splat=args.splat,
     )
     log.info("training camera: %s", model_camera)
-    train_seqs, val_seqs = _load_data(args, setup, ctx)
+    train_seqs, path_of, val_seqs = _load_data(args, setup, ctx)
     if not train_seqs:
         msg = f"no training sequences found in {[str(p) for p in args.data]}"
         raise ConfigError(msg)
@@ -364,6 +394,7 @@ def _train(args: argparse.Namespace, argv: list[str], ctx) -> dict:
         focal_jitter=args.focal_jitter,
         supervise_from_motion=args.supervise_from_motion,
     )
+    mix = share_mix(args, dataset, path_of)
     config = TrainConfig(
         steps=args.steps,
         batch=args.batch,
@@ -402,6 +433,7 @@ def _train(args: argparse.Namespace, argv: list[str], ctx) -> dict:
             "scale": args.scale,
             "focal_jitter": args.focal_jitter,
             "supervise_from_motion": args.supervise_from_motion,
+            "data_share": None if mix is None else dict(zip(mix.names, mix.shares, strict=True)),
             "camera": [s.meta.get("camera") for s in train_seqs],
         },
         "init": origin,
@@ -433,7 +465,7 @@ def _train(args: argparse.Namespace, argv: list[str], ctx) -> dict:
         args.batch,
         trainer.amp.mode,
     )
-    return trainer.fit(dataset, val_sequences=val_seqs)
+    return trainer.fit(dataset, val_sequences=val_seqs, mix=mix)
 
 
 def main(argv: list[str] | None = None) -> int:

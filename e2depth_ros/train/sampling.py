@@ -11,18 +11,25 @@ Why not ``torch.utils.data.DistributedSampler`` itself: it cannot start mid-epoc
 resumed run would repeat or skip clips, and its padding depends on the world size.
 The incomplete last global batch of an epoch is dropped (every step is a full batch on
 every rank); a dataset smaller than one global batch repeats its permutation.
+
+A :class:`ShareMix` (``e2depth train --data-share``) replaces the uniform permutation by
+one that gives each group of clips (one ``--data`` path) its share of the epoch's slots:
+a group drawn more often than it has clips repeats whole permutations of itself, one drawn
+less often contributes a fresh seeded subset each epoch.  The epoch keeps its length, so
+positions, resumption and ranks work as above.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import math
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import torch
 
 from e2depth_ros.errors import ConfigError
 
-__all__ = ["ClipSampler", "DataPosition"]
+__all__ = ["ClipSampler", "DataPosition", "ShareMix"]
 
 
 @dataclass
@@ -40,18 +47,93 @@ class DataPosition:
         return cls(int(doc["epoch"]), int(doc["slot"]))
 
 
+class ShareMix:
+    """Shares of an epoch's slots per group of clips; ``groups[i]`` is clip ``i``'s group.
+
+    ``shares`` holds one non-negative weight per group (normalised here); a group with a
+    positive share must have clips.  Slots are apportioned by largest remainder, so the
+    counts are exact and the same for every seed.
+    """
+
+    def __init__(self, groups: Sequence[int], shares: Sequence[float], names: Sequence[str] | None = None) -> None:
+        names = list(names) if names is not None else [f"group {g}" for g in range(len(shares))]
+        weights = [float(w) for w in shares]
+        if len(names) != len(weights):
+            msg = f"{len(weights)} shares for {len(names)} groups"
+            raise ConfigError(msg)
+        if any(not math.isfinite(w) or w < 0 for w in weights) or not sum(weights) > 0:
+            msg = f"data shares must be finite, >= 0 and not all 0, got {weights}"
+            raise ConfigError(msg)
+        ids = torch.as_tensor(list(groups), dtype=torch.long)
+        if ids.numel() and (int(ids.min()) < 0 or int(ids.max()) >= len(weights)):
+            msg = f"clip groups must lie in [0, {len(weights)}), got {int(ids.min())}..{int(ids.max())}"
+            raise ConfigError(msg)
+        self.members = [torch.nonzero(ids == g).flatten() for g in range(len(weights))]
+        for name, w, m in zip(names, weights, self.members, strict=True):
+            if w > 0 and m.numel() == 0:
+                msg = f"{name} has a data share of {w} but no clip"
+                raise ConfigError(msg)
+        total = sum(weights)
+        self.shares = [w / total for w in weights]
+        self.names = names
+        self.length = int(ids.numel())
+
+    def counts(self, slots: int) -> list[int]:
+        """Slots per group out of ``slots``: largest-remainder apportionment of the shares."""
+        exact = [share * slots for share in self.shares]
+        counts = [math.floor(x) for x in exact]
+        by_remainder = sorted(range(len(exact)), key=lambda g: (counts[g] - exact[g], g))
+        for g in by_remainder[: slots - sum(counts)]:
+            counts[g] += 1
+        return counts
+
+    def draw(self, generator: torch.Generator) -> torch.Tensor:
+        """One epoch's clips (``length`` of them, in random order) with the groups' shares."""
+        parts = []
+        for members, k in zip(self.members, self.counts(self.length), strict=True):
+            if k == 0:
+                continue
+            reps = -(-k // members.numel())
+            picks = torch.cat([torch.randperm(members.numel(), generator=generator) for _ in range(reps)])
+            parts.append(members[picks[:k]])
+        drawn = torch.cat(parts)
+        return drawn[torch.randperm(drawn.numel(), generator=generator)]
+
+    def describe(self) -> list[str]:
+        """Per group: its share, its clips and how often each is drawn per epoch on average."""
+        counts = self.counts(self.length)
+        return [
+            f"{name}: share {share:.3f}, {m.numel()} clips, {k / max(m.numel(), 1):.2f} draws per clip per epoch"
+            for name, share, m, k in zip(self.names, self.shares, self.members, counts, strict=True)
+        ]
+
+
 class ClipSampler(torch.utils.data.Sampler):
     """Yields ``(clip, epoch, slot)`` for this rank from the current position to the end of the epoch.
 
     ``ClipDataset`` keys its augmentation by ``(epoch, slot)``, so a clip's crop and flip
     do not depend on the rank that draws it.  Call :meth:`advance` once per optimiser step.
+    ``mix`` (of the same ``length``) draws each epoch by its shares instead of uniformly.
     """
 
-    def __init__(self, length: int, *, batch: int, rank: int = 0, world_size: int = 1, seed: int = 0) -> None:
+    def __init__(
+        self,
+        length: int,
+        *,
+        batch: int,
+        rank: int = 0,
+        world_size: int = 1,
+        seed: int = 0,
+        mix: ShareMix | None = None,
+    ) -> None:
         if length < 1 or batch < 1 or world_size < 1 or not 0 <= rank < world_size:
             msg = f"bad sampler: {length} clips, batch {batch}, rank {rank} of {world_size}"
             raise ConfigError(msg)
+        if mix is not None and mix.length != length:
+            msg = f"the data shares cover {mix.length} clips, the training set has {length}"
+            raise ConfigError(msg)
         self.length, self.batch, self.rank, self.world_size, self.seed = length, batch, rank, world_size, seed
+        self.mix = mix
         self.position = DataPosition()
 
     @property
@@ -66,7 +148,7 @@ class ClipSampler(torch.utils.data.Sampler):
     def order(self, epoch: int) -> torch.Tensor:
         """The epoch's clip order, the same on every rank."""
         g = torch.Generator().manual_seed(self.seed + epoch)
-        perm = torch.randperm(self.length, generator=g)
+        perm = torch.randperm(self.length, generator=g) if self.mix is None else self.mix.draw(g)
         if perm.numel() < self.slots_per_epoch:
             perm = perm.repeat(-(-self.slots_per_epoch // perm.numel()))
         return perm[: self.slots_per_epoch]

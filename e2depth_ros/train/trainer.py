@@ -42,7 +42,7 @@ from e2depth_ros.train.amp import AmpPolicy, resolve_amp
 from e2depth_ros.train.data import ClipDataset, FrameSequence
 from e2depth_ros.train.distributed import DistContext
 from e2depth_ros.train.losses import SIGradLoss
-from e2depth_ros.train.sampling import ClipSampler, DataPosition
+from e2depth_ros.train.sampling import ClipSampler, DataPosition, ShareMix
 
 __all__ = ["TrainConfig", "Trainer", "UnrolledNet", "detach_states"]
 
@@ -329,17 +329,24 @@ class Trainer:
         val_sequences: Sequence[FrameSequence] = (),
         probe: dict[str, torch.Tensor] | None = None,
         on_step: Callable[[Trainer, dict], None] | None = None,
+        mix: ShareMix | None = None,
     ) -> dict:
         """Train for ``config.steps`` steps; log, validate and checkpoint on schedule.
 
         ``on_step(trainer, losses)`` is called on every rank after each optimiser step.
+        ``mix`` gives groups of clips their shares of each epoch (default: uniform).
         Returns a summary with the last losses, the probe-batch loss before and after
         (when ``probe`` is given) and the last validation metrics (rank 0; None elsewhere).
         """
         cfg = self.config
         torch.manual_seed(cfg.seed)
         sampler = ClipSampler(
-            len(train_set), batch=cfg.batch, rank=self.dist.rank, world_size=self.dist.world_size, seed=cfg.seed
+            len(train_set),
+            batch=cfg.batch,
+            rank=self.dist.rank,
+            world_size=self.dist.world_size,
+            seed=cfg.seed,
+            mix=mix,
         )
         self._sampler = sampler
         self._restore_resume_state(sampler, len(train_set))
@@ -522,6 +529,12 @@ class Trainer:
                 clips, int(data["clips"]), int(data["epoch"]) + 1,
             )  # fmt: skip
             sampler.seek(DataPosition(int(data["epoch"]) + 1, 0))
+        elif data.get("shares") != _shares(sampler):
+            log.warning(
+                "the data shares are %s, the checkpoint's were %s: starting epoch %d afresh",
+                _shares(sampler), data.get("shares"), int(data["epoch"]) + 1,
+            )  # fmt: skip
+            sampler.seek(DataPosition(int(data["epoch"]) + 1, 0))
         else:
             sampler.seek(DataPosition.from_dict(data))
         if state.get("rng"):
@@ -549,7 +562,13 @@ def _data_state(sampler: ClipSampler) -> dict:
         "clips": sampler.length,
         "global_batch": sampler.global_batch,
         "world_size": sampler.world_size,
+        "shares": _shares(sampler),
     }
+
+
+def _shares(sampler: ClipSampler) -> list[float] | None:
+    """The sampler's group shares as saved in a sidecar (None: uniform, as in older sidecars)."""
+    return None if sampler.mix is None else [round(share, 12) for share in sampler.mix.shares]
 
 
 def _rng_state() -> dict:

@@ -75,3 +75,34 @@ def test_random_weights_need_an_explicit_opt_in(make_node, tmp_path, monkeypatch
         make_node()
     node, _ = make_node("allow_random_weights:=true", "width:=16", "height:=16")
     assert node.stats()["published"] == 0
+
+
+@pytest.mark.parametrize("hold", ["true", "false"])
+def test_a_stop_in_the_stream_is_held_and_counted(make_node, tiny_checkpoint, scene, hold):
+    """Events through the node's own callback and inference thread: the stop's windows repeat the depth."""
+    import time
+
+    import numpy as np
+
+    from e2depth_ros.types import EventBatch
+    from msg_adapters import encode_event_array
+
+    node, _ = make_node(
+        f"checkpoint:={tiny_checkpoint}", "events_type:=dvs_msgs/msg/EventArray", "max_backlog_windows:=1000",
+        f"standstill_hold:={hold}",
+    )  # fmt: skip
+    ms, t0 = scene.ms, 1_000_000_000
+    ys, xs = np.mgrid[0 : scene.height : 4, 0 : scene.width : 4]
+    t_noise = t0 + 300 * ms + np.linspace(0, 200 * ms - 1, xs.size).astype(np.int64)
+    noise = EventBatch(xs.ravel().astype(np.uint16), ys.ravel().astype(np.uint16), t_noise,
+                       np.ones(xs.size, np.int8), scene.width, scene.height, "davis_left")  # fmt: skip
+    batches = [scene.moving_bar(t0, 300 * ms), noise, scene.moving_bar(t0 + 500 * ms, 150 * ms)]
+    for batch in batches:
+        for part in scene.split(batch, int(batch.t[0]), 10 * ms):
+            node._on_events(encode_event_array(part))
+    deadline = time.monotonic() + 60.0
+    while node.stats().get("windows_inferred", 0) < 12 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    stats = node.stats()
+    assert stats["windows_inferred"] == 12 and stats["windows_dropped"] == 0
+    assert stats["windows_held"] == (4 if hold == "true" else 0)  # the stop's 200 ms

@@ -47,6 +47,15 @@ def test_defaults_are_declared_with_descriptions(make_node):
     assert "drop_oldest" in node.describe_parameter("backlog_policy").additional_constraints
 
 
+def test_standstill_hold_is_on_by_default_and_configurable(make_node):
+    from e2depth_ros.standstill_hold import HoldConfig
+
+    assert read_config(make_node()).hold == HoldConfig()
+    cfg = read_config(make_node("-p", "standstill_hold_ratio:=0.1", "-p", "standstill_hold_max_s:=5"))
+    assert cfg.hold == HoldConfig(ratio=0.1, max_hold_s=5.0)
+    assert read_config(make_node("-p", "standstill_hold:=false")).hold is None
+
+
 def test_integer_on_the_command_line_is_accepted_for_a_float(make_node):
     cfg = read_config(make_node("-p", "window_ms:=20", "-p", "reset_on_time_jump_s:=2"))
     assert cfg.window_ms == 20.0 and isinstance(cfg.window_ms, float) and cfg.window_ns == 20_000_000
@@ -68,6 +77,7 @@ def test_integer_on_the_command_line_is_accepted_for_a_float(make_node):
         ("reset_on_time_jump_s:=0.02", "reset_on_time_jump_s = 0.02 must exceed window_ms = 50.0"),
         ("max_range_m:=1.5", "min_range_m = 0.0 and max_range_m = 1.5: empty valid range"),
         ("events_topic:=''", "events_topic must not be empty"),
+        ("standstill_hold_ratio:=1.0", r"parameter standstill_hold_ratio = 1.0 is outside \[0.001, 0.999\]"),
     ],
 )
 def test_bad_values_name_the_parameter_and_value(make_node, arg, match):

@@ -119,3 +119,30 @@ def test_torchrun_two_ranks_resume_a_one_process_run(sim_root: Path, tmp_path: P
     assert side["data"]["world_size"] == 2 and side["data"]["global_batch"] == 2
     rows = (tmp_path / "two" / "metrics.csv").read_text().splitlines()
     assert [r.split(",")[:2] for r in rows[1:4]] == [["train", "4"], ["train", "5"], ["train", "6"]]
+
+
+def test_data_share_weights_each_data_path_and_is_kept_with_the_run(
+    sim_root: Path, tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    import torch
+
+    from e2depth_ros.sim.cli import main as simulate
+    from e2depth_ros.train.cli import main
+
+    other = tmp_path / "other"
+    assert simulate(["--out", str(other), "--fixture", "--sequences", "2", "--seed", "12", "--format", "shards"]) == 0
+    two = [*_args(sim_root, tmp_path / "mix"), "--data", str(sim_root), str(other)]
+    assert main([*two, "--data-share", "1"]) == 1  # one weight for two paths: refused before any data is read
+    with caplog.at_level("INFO", logger="e2depth.train"):
+        assert main([*two, "--data-share", "3", "1"]) == 0
+    assert f"data share of {sim_root}: share 0.750" in caplog.text and f"{other}: share 0.250" in caplog.text
+    meta = load_checkpoint(tmp_path / "mix" / "last.pt").meta
+    assert meta["data"]["data_share"] == {str(sim_root): 0.75, str(other): 0.25}
+    assert torch.load(tmp_path / "mix" / "last.pt.optim", weights_only=True)["data"]["shares"] == [0.75, 0.25]
+    # other shares on resume: the saved position belongs to another order, so a new epoch starts
+    caplog.clear()
+    with caplog.at_level("WARNING"):
+        args = [*two, "--data-share", "1", "1", "--resume", str(tmp_path / "mix" / "last.pt")]
+        args[args.index("--out") + 1] = str(tmp_path / "mix2")
+        assert main(args) == 0
+    assert "the data shares are [0.5, 0.5], the checkpoint's were [0.75, 0.25]: starting epoch 1 afresh" in caplog.text

@@ -1,0 +1,80 @@
+"""Replay and evaluate run the standstill hold as the node does: a shard that drives, stops and drives on."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from e2depth_ros.types import EventBatch
+
+W, H, MS = 64, 48, 1_000_000
+T0 = 2_000_000_000
+FRAMES, STOP = 24, range(10, 18)  # frames 10-17: the camera stands still
+
+
+def _events() -> EventBatch:
+    """A bar sweeping right while moving (edge events on every row, each ms), isolated noise during the stop."""
+    xs, ys, ts = [], [], []
+    for ms in range(FRAMES * 50):
+        t = T0 + ms * MS + MS // 2  # off the frame stamps: frame k's events are window k's
+        frame = ms // 50
+        if frame in STOP:
+            if ms % 5 == 0:  # one lattice event every 5 ms: no event has a neighbour
+                k = ms // 5
+                xs.append(4 * (k % 16)), ys.append(4 * ((k // 16) % 12)), ts.append(t)
+            continue
+        lead = (ms * 2 // 5) % W
+        for y in range(H):
+            xs.append(lead), ys.append(y), ts.append(t)
+    p = np.where(np.arange(len(xs)) % 2 == 0, 1, -1).astype(np.int8)
+    return EventBatch(np.array(xs, np.uint16), np.array(ys, np.uint16), np.array(ts, np.int64), p, W, H)
+
+
+@pytest.fixture(scope="module")
+def shard(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from e2depth_ros.sim.shards import write_sequence
+
+    root = tmp_path_factory.mktemp("stop") / "stopdata"
+    stamps = T0 + 50 * MS * np.arange(1, FRAMES + 1)
+    depth = np.broadcast_to(np.linspace(4.0, 30.0, W, dtype=np.float32), (FRAMES, H, W)).copy()
+    meta = {"width": W, "height": H, "lighting": "day", "layout": "street", "split": "test", "name": "seq_000"}
+    seq_dir = write_sequence(root / "test" / "seq_000", _events(), depth, stamps, meta)
+    doc = {"sequences": [{"name": "seq_000", "path": "test/seq_000", "split": "test"}]}
+    (root / "dataset.json").write_text(json.dumps(doc))
+    return seq_dir
+
+
+def test_replay_holds_the_stop_and_says_so(shard: Path, tiny_checkpoint: Path, tmp_path: Path, capsys) -> None:
+    from e2depth_ros.replay.cli import main
+
+    runs = {}
+    for mode in ("on", "off"):
+        out, pairs = tmp_path / f"{mode}.json", tmp_path / f"{mode}.npz"
+        args = [str(shard), "--checkpoint", str(tiny_checkpoint), "--output", str(out), "--threads", "1"]
+        assert main([*args, "--save-predictions", str(pairs), "--standstill-hold", mode]) == 0
+        runs[mode] = (json.loads(out.read_text()), np.load(pairs)["pred_m"])
+    assert "standstill hold: 8 of 24 windows held" in capsys.readouterr().out
+    (on, pred_on), (off, pred_off) = runs["on"], runs["off"]
+    assert on["pipeline"]["windows_held"] == 8 and off["pipeline"]["windows_held"] == 0
+    assert on["standstill_hold"]["ratio"] == 0.35 and off["standstill_hold"] is None
+    for k in STOP:  # every frame of the stop repeats the last depth from motion
+        np.testing.assert_array_equal(pred_on[k], pred_on[STOP[0] - 1])
+    np.testing.assert_array_equal(pred_on[: STOP[0]], pred_off[: STOP[0]])  # identical until the stop
+    assert not np.array_equal(pred_on[STOP[-1]], pred_off[STOP[-1]])  # stepping on noise changes the depth
+
+
+def test_evaluate_records_the_hold_and_refuses_bad_settings(shard: Path, tiny_checkpoint: Path, tmp_path: Path, capsys):
+    from e2depth_ros.evaluation.cli import main
+
+    root = shard.parents[1]
+    out = tmp_path / "eval.json"
+    args = [str(root), "--checkpoint", str(tiny_checkpoint), "--threads", "1", "--quiet"]
+    assert main([*args, "--output", str(out), "--hold-ratio", "0.3"]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["standstill_hold"]["ratio"] == 0.3 and doc["sequences"][0]["windows_held"] == 8
+    assert main([*args, "--hold-ratio", "1.5"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err == "e2depth evaluate: error: standstill hold ratio must be in (0, 1), got 1.5"
