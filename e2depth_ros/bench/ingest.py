@@ -28,6 +28,11 @@ median ratio beside them.
 Voxel grids: 50 ms windows of 10k, 100k and 1M events (``--quick``: 10k and
 100k) against the straightforward official-style torch ``index_add_`` code,
 run with one torch thread like the single-threaded numpy path.
+
+Standstill activity: the standstill hold's per-window count of structured events
+(:func:`~e2depth_ros.standstill_hold.window_activity`) on the same windows, against
+the voxel grid of that window (the stage it runs next to); the ratio is its cost
+relative to the grid.
 """
 
 from __future__ import annotations
@@ -48,7 +53,8 @@ import numpy as np
 import msg_adapters as ma
 from e2depth_ros.bench.result import Result, best_of
 from e2depth_ros.events.voxel_grid import events_to_voxel_grid
-from e2depth_ros.types import EventBatch, new_event_batch
+from e2depth_ros.standstill_hold import window_activity
+from e2depth_ros.types import EventBatch, Window, new_event_batch
 from msg_adapters import backend
 
 __all__ = [
@@ -531,8 +537,23 @@ def _voxel_grids(quick: bool, repeat: int) -> list[Result]:
     return results
 
 
+def _standstill_activity(quick: bool, repeat: int) -> list[Result]:
+    results = []
+    for n in [10_000, 100_000] if quick else [10_000, 100_000, 1_000_000]:
+        batch = davis_window(n)
+        window = Window(0, int(batch.t[0]), int(batch.t[0]) + WINDOW_NS, batch)
+        args = (batch.x, batch.y, batch.t, batch.p, BINS, WIDTH, HEIGHT)
+        ours_ms = best_of(lambda window=window: window_activity(window, WIDTH, HEIGHT), repeat) * 1e3
+        grid_ms = best_of(lambda args=args: events_to_voxel_grid(*args), repeat) * 1e3
+        results.append(
+            Result(SECTION, f"standstill activity {_label(n)}", ours_ms, "ms", grid_ms, "voxel grid", ours_ms / grid_ms)
+        )
+    log.info("ingest: standstill activity done")
+    return results
+
+
 def run(quick: bool) -> list[Result]:
-    """Decode sweep, driver-like streams and voxel grids; see the module docstring."""
+    """Decode sweep, driver-like streams, voxel grids and the standstill activity; see the module docstring."""
     spent = ma.warmup()
     log.info(
         "ingest: %s; numba %s (scans ready in %.2f s)",
@@ -546,4 +567,5 @@ def run(quick: bool) -> list[Result]:
         *_driver_streams(2 * budget, turns),
         _construction(budget / 2),
         *_voxel_grids(quick, 3 if quick else 5),
+        *_standstill_activity(quick, 3 if quick else 5),
     ]

@@ -81,3 +81,11 @@ def test_sweep_lines_are_consistent(monkeypatch):
         assert r.ratio == pytest.approx(r.value / r.baseline)
         assert e["x_rclpy"] == pytest.approx(e["rclpy_us_per_msg"] / e["us_per_msg"])
         assert e["us_per_msg"] <= e["us_per_msg_median"] and e["target"] == "<= 5 us per message"
+
+
+def test_standstill_activity_lines_time_the_count_against_the_voxel_grid_of_the_same_window():
+    results = ingest._standstill_activity(quick=True, repeat=1)
+    assert [r.name for r in results] == ["standstill activity 10k", "standstill activity 100k"]
+    for r in results:
+        assert r.unit == "ms" and r.value > 0 and r.baseline > 0 and r.baseline_name == "voxel grid"
+        assert r.ratio == pytest.approx(r.value / r.baseline)
