@@ -13,8 +13,8 @@ with the input focal length known and a model that records its training camera,
 events go into the canonical camera's grid and the depth comes back at the
 sensor's size (:meth:`set_input_focal`; ``CameraSetup.mode`` ``off`` disables it).
 
-An optional :class:`~e2depth_ros.standstill_hold.StandstillHold` stage skips the network on
-windows in which the camera stands still and repeats the last depth (``hold``).
+An optional :class:`~e2depth_ros.standstill_hold.StandstillHold` stage, built from ``hold``
+settings, skips the network on windows in which the camera stands still and repeats the last depth.
 
 Call-order contract: ``ingest`` (and ``ingest_batch``, ``flush``, ``request_reset``,
 ``drop``) from one thread; ``infer`` from one (possibly other) thread, on windows
@@ -41,12 +41,12 @@ from e2depth_ros.errors import ConfigError, DecodeError
 from e2depth_ros.events.pixel_counts import pixel_event_counts
 from e2depth_ros.events.voxel_grid import VoxelGridBuilder
 from e2depth_ros.events.windowing import DEFAULT_MAX_GAP_NS, FixedDurationWindower
+from e2depth_ros.standstill_hold import HoldConfig, StandstillHold
 from e2depth_ros.types import DepthFrame, EventBatch, Window
 from msg_adapters import StreamDecoder
 
 if TYPE_CHECKING:
     from e2depth_ros.model import DepthEstimator
-    from e2depth_ros.standstill_hold import StandstillHold
 
 __all__ = ["DepthPipeline", "PipelineCounters", "Windower"]
 
@@ -128,7 +128,7 @@ class DepthPipeline:
             per ground-truth frame through the very same pipeline.
         camera: canonical-camera settings; default ``auto`` with the estimator's training
             camera and no input focal length yet (so no transform until one is set).
-        hold: the standstill hold stage; None (default) steps the network on every window.
+        hold: settings of the standstill hold stage; None (default) steps the network on every window.
     """
 
     def __init__(
@@ -144,7 +144,7 @@ class DepthPipeline:
         event_mask: bool = False,
         windower: Windower | None = None,
         camera: CameraSetup | None = None,
-        hold: StandstillHold | None = None,
+        hold: HoldConfig | None = None,
     ) -> None:
         est_bins = getattr(estimator, "num_bins", num_bins)
         if est_bins != num_bins:
@@ -175,7 +175,7 @@ class DepthPipeline:
         self._camera_setup = camera or CameraSetup(model=getattr(estimator, "camera", None))
         self._camera: CanonicalCamera | None = None
         self._stepped = False
-        self._hold = hold
+        self._hold = StandstillHold(hold) if hold is not None else None
         self._last: tuple[np.ndarray, np.ndarray] | None = None  # (log depth, metres) of the last step
 
     # ---- ingest side ---------------------------------------------------------------------

@@ -57,7 +57,6 @@ from e2depth_ros.node.point_cloud import Intrinsics, Unprojector, event_counts, 
 from e2depth_ros.node.qos import events_qos, output_qos
 from e2depth_ros.node.stats import Timings, diagnostic_status, log_line, stats_dict, stats_json
 from e2depth_ros.pipeline import DepthPipeline
-from e2depth_ros.standstill_hold import StandstillHold
 from e2depth_ros.types import Window
 
 if TYPE_CHECKING:
@@ -274,7 +273,7 @@ class DepthCore:
                 height=cfg.height,
                 event_mask=cfg.mask_no_events,
                 camera=self._camera_setup,
-                hold=StandstillHold(cfg.hold) if cfg.hold is not None else None,
+                hold=cfg.hold,
             )
             self._events_type = type_name
         qos = events_qos(cfg.reliability, cfg.qos_depth)

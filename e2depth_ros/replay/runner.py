@@ -41,7 +41,7 @@ from e2depth_ros.evaluation.frame_windows import FrameWindows
 from e2depth_ros.evaluation.metrics import CUTOFFS_M, MetricAccumulator
 from e2depth_ros.evaluation.shard_source import SHARD_EVENTS, EventChunk, open_ground_truth
 from e2depth_ros.replay.matching import Match, TimestampMatcher
-from e2depth_ros.standstill_hold import HoldConfig, StandstillHold
+from e2depth_ros.standstill_hold import HoldConfig
 from e2depth_ros.types import EventBatch
 
 __all__ = ["SYNC_MODES", "FrameCallback", "ReplayConfig", "ReplayResult", "replay_bag", "save_predictions"]
@@ -238,7 +238,7 @@ def replay_bag(
             num_bins=estimator.num_bins,
             windower=FrameWindows(bag.depth_stamps()) if frame_sync else None,
             camera=camera,
-            hold=StandstillHold(cfg.standstill_hold) if cfg.standstill_hold is not None else None,
+            hold=cfg.standstill_hold,
         )
 
         def windows_of(item: EventMessage | EventChunk) -> list:

@@ -115,8 +115,7 @@ def test_quiet_windows_repeat_the_depth_and_motion_resumes_from_the_kept_state(m
     moving = scene.moving_bar(T0, 300 * MS)
     quiet_start = T0 + 300 * MS
     resumed = scene.moving_bar(quiet_start + 150 * MS, 150 * MS)
-    hold = StandstillHold(HoldConfig(ratio=0.25, history=10, min_history=3))
-    held = DepthPipeline(DepthEstimator(model), hold=hold)
+    held = DepthPipeline(DepthEstimator(model), hold=HoldConfig(ratio=0.25, history=10, min_history=3))
     a = _frames(held, [moving, _noise(quiet_start, 150 * MS), resumed])
     a += _frames(held, [_noise(T0 + 600 * MS, MS)])  # closes the last moving window
     assert [f.extras["held"] for f in a] == [False] * 6 + [True] * 3 + [False] * 3
@@ -138,8 +137,7 @@ def test_quiet_windows_repeat_the_depth_and_motion_resumes_from_the_kept_state(m
 
 
 def test_a_reset_is_never_held_over(model, scene):
-    hold = StandstillHold(HoldConfig(ratio=0.25, history=10, min_history=3))
-    pipeline = DepthPipeline(DepthEstimator(model), hold=hold)
+    pipeline = DepthPipeline(DepthEstimator(model), hold=HoldConfig(ratio=0.25, history=10, min_history=3))
     _frames(pipeline, [scene.moving_bar(T0, 300 * MS)])
     pipeline.request_reset()
     frames = _frames(pipeline, [_noise(T0 + 400 * MS, 200 * MS)])
