@@ -42,20 +42,26 @@ def test_play_launch_drives_the_node(ros_spawn, tmp_path: Path) -> None:
     torch.manual_seed(2)
     ckpt = tmp_path / "tiny.pt"
     save_checkpoint(ckpt, E2DepthNet(ModelConfig(base_num_channels=4)))
-    bag = write_scene_bag(tmp_path / "bag", seconds=1.0, seed=2)
+    # 2 s of events (~39 windows) for 15 images, and reliable both ways: on a loaded 2-core CI host the
+    # node's side of the events match can come after playback's settle time, losing its first windows
+    bag = write_scene_bag(tmp_path / "bag", seconds=2.0, seed=2)
     params = tmp_path / "node.yaml"
     params.write_text(
         "depth_node:\n  ros__parameters:\n    num_threads: 1\n    width: 64\n    height: 48\n"
-        "    max_backlog_windows: 20\n    stats_period_s: 0.2\n"
+        "    max_backlog_windows: 20\n    stats_period_s: 0.2\n    reliability: reliable\n"
     )
     plan = {"topics": {"/depth_node/depth": "sensor_msgs/msg/Image"}, "reliable": True, "count": 15, "timeout": 150}
     (tmp_path / "plan.json").write_text(json.dumps(plan))
     listener = ros_spawn([sys.executable, LISTENER, tmp_path / "plan.json", tmp_path / "heard.pkl"])
     listener.wait_for("^listening$", timeout=60)
     launch = ros_spawn([_ros2(), "launch", "e2depth_ros", "play.launch.py", f"bag:={bag}", f"checkpoint:={ckpt}",
-                        f"params_file:={params}"])  # fmt: skip
+                        f"params_file:={params}", "reliability:=reliable"])  # fmt: skip
     launch.wait_for(r"effective rate", timeout=180)  # playback ran to its end and reported
-    assert listener.wait(120) == 0, launch.output()
+    try:
+        code = listener.wait(120)
+    except AssertionError as exc:  # the listener's own output says little: show the node's too
+        raise AssertionError(f"{exc}\n--- launch ---\n{launch.output()}") from None
+    assert code == 0, launch.output()
     heard = pickle.loads((tmp_path / "heard.pkl").read_bytes())["messages"]
     assert len(heard) >= 15, launch.output()
     assert launch.stop() == 0
