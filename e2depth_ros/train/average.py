@@ -4,7 +4,8 @@ Why: with the small batches a CPU affords, validation of single checkpoints swin
 tens of percent from one save to the next; the mean of the last few checkpoints of one run
 (stochastic weight averaging, Izmailov et al. 2018) sits in the middle of that basin and is
 steadier than any one of them.  Every input must have the same architecture, depth
-encoding and canonical camera; the output keeps the first one's and records its inputs in ``meta``.
+encoding and canonical camera; the output keeps the first one's, and its ``meta`` describes the
+mean only: an input's own steps, losses and validation metrics would be wrong for it.
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ def average_checkpoints(paths: list[Path]) -> LoadedCheckpoint:
 
     ``sha256`` is empty: the mean has no file yet (:func:`save_checkpoint` returns its hash).
 
-    ``meta["averaged_from"]`` lists each input's path, training step and weights sha256.
+    ``meta`` holds only ``averaged_from``: each input's path, training step, weights sha256,
+    training command and dataset hashes (where it records them).
     Raises ConfigError when fewer than two are given or they differ in architecture,
     depth encoding or canonical focal length (a mean over different models is meaningless).
     Phases of one run may record different training sensor sizes; the first one's is kept.
@@ -57,8 +59,17 @@ def average_checkpoints(paths: list[Path]) -> LoadedCheckpoint:
             total += state[key].double()
         mean[key] = (total / len(states)).to(ref.dtype)
     first.model.load_state_dict(mean)
-    sources = [{"path": c.path, "step": c.meta.get("steps"), "weights_sha256": c.sha256} for c in loaded]
-    return dataclasses.replace(first, meta={**first.meta, "averaged_from": sources}, sha256="")
+    sources = [
+        {
+            "path": c.path,
+            "step": c.meta.get("steps"),
+            "weights_sha256": c.sha256,
+            "command": c.meta.get("command"),
+            "dataset_json_sha256": (c.meta.get("data") or {}).get("dataset_json_sha256"),
+        }
+        for c in loaded
+    ]
+    return dataclasses.replace(first, meta={"averaged_from": sources}, sha256="")
 
 
 def _focal(checkpoint: LoadedCheckpoint) -> float | None:

@@ -20,7 +20,9 @@ CAMERA = ModelCamera(100.0, (172, 129), "test")
 def _saved(tmp_path: Path, seed: int, config: ModelConfig = SMALL, camera: ModelCamera | None = CAMERA) -> Path:
     torch.manual_seed(seed)
     path = tmp_path / f"c{seed}_{config.base_num_channels}_{camera is None}.pt"
-    save_checkpoint(path, E2DepthNet(config), meta={"steps": 100 * seed}, camera=camera)
+    command = ["e2depth", "train", "--seed", str(seed)]
+    meta = {"steps": 100 * seed, "command": command, "metrics": {"abs_rel": 0.1 * seed}}
+    save_checkpoint(path, E2DepthNet(config), meta=meta, camera=camera)
     return path
 
 
@@ -37,6 +39,9 @@ def test_the_average_is_the_mean_of_every_weight_and_keeps_camera_and_provenance
     sources = avg.meta["averaged_from"]
     assert [s["step"] for s in sources] == [100, 200, 300]
     assert [s["weights_sha256"] for s in sources] == [load_checkpoint(p).sha256 for p in paths]
+    assert [s["command"][-1] for s in sources] == ["1", "2", "3"]
+    # the first input's own steps and validation metrics do not describe the mean
+    assert "metrics" not in avg.meta and "steps" not in avg.meta
 
 
 def test_different_models_are_not_averaged(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
