@@ -173,6 +173,19 @@ datasets:
     camera_height: [1.0, 2.4]
     variety: 2
     split: train
+  # highways at the DAVIS346 geometry for phase 22: 4 of the 40 train sequences at 346 x 260 are highways
+  # (15-30 m/s), and the fast test sequences are where e2depth_sim_v6 loses to e2depth_sim_v5
+  davis346_highway:
+    seed: 2062
+    sequences: 10
+    seconds: 6
+    width: 346
+    height: 260
+    layout: highway
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: train
   # held-out test sequences at the DAVIS346 geometry, one per lighting condition, as mcap bags for
   # `e2depth replay` (each is a one-sequence dataset: its single sequence sits in train/)
   test346_day:
