@@ -41,7 +41,7 @@ from e2depth_ros.errors import ConfigError, DecodeError
 from e2depth_ros.events.pixel_counts import pixel_event_counts
 from e2depth_ros.events.voxel_grid import VoxelGridBuilder
 from e2depth_ros.events.windowing import DEFAULT_MAX_GAP_NS, FixedDurationWindower
-from e2depth_ros.standstill_hold import HoldConfig, StandstillHold
+from e2depth_ros.standstill_hold import HoldConfig, StandstillHold, structured_activity
 from e2depth_ros.types import DepthFrame, EventBatch, Window
 from msg_adapters import StreamDecoder
 
@@ -330,7 +330,11 @@ class DepthPipeline:
             self._last = None
             if self._hold is not None:
                 self._hold.reset()
-        quiet = self._hold is not None and self._hold.quiet(window, width, height)
+        duration_ns = window.t_end_ns - window.t_start_ns
+        counts = None  # events per pixel, tallied once for the hold and the no-event mask
+        if self._hold is not None or self._event_mask:
+            counts = pixel_event_counts(window.events.x, window.events.y, width, height)
+        quiet = self._hold is not None and self._hold.quiet(structured_activity(counts, duration_ns / 1e9), duration_ns)
         held = quiet and self._last is not None
         grid, dropped = self._builder.build(window)  # also on a held window: its dropped events count
         if held:
@@ -351,7 +355,7 @@ class DepthPipeline:
             "held": held,
         }
         if self._event_mask:
-            extras["event_mask"] = _event_mask(window.events, width, height)
+            extras["event_mask"] = counts > 0  # pixels hit by at least one event of the window
         with self._lock:
             self._counters.windows_inferred += 1
             self._counters.windows_held += int(held)
@@ -371,8 +375,3 @@ class DepthPipeline:
         if self._decoder is not None:
             snap.seq_gaps = self._decoder.seq_gaps
         return snap
-
-
-def _event_mask(events: EventBatch, width: int, height: int) -> np.ndarray:
-    """(H, W) bool: pixels hit by at least one event of the window."""
-    return pixel_event_counts(events.x, events.y, width, height) > 0

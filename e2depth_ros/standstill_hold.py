@@ -35,7 +35,7 @@ from e2depth_ros.errors import ConfigError
 from e2depth_ros.events.pixel_counts import pixel_event_counts
 from e2depth_ros.types import Window
 
-__all__ = ["Activity", "HoldConfig", "StandstillHold", "window_activity"]
+__all__ = ["Activity", "HoldConfig", "StandstillHold", "structured_activity", "window_activity"]
 
 
 @dataclass(frozen=True)
@@ -46,12 +46,15 @@ class Activity:
     fraction: float
 
 
-def window_activity(window: Window, width: int, height: int) -> Activity:
-    """Events with an event at one of their 8 neighbours in the window: rate and share (0, 0 if empty)."""
-    duration_s = (window.t_end_ns - window.t_start_ns) / 1e9
-    if duration_s <= 0 or width <= 0 or height <= 0 or len(window.events) == 0:
+def structured_activity(counts: np.ndarray, duration_s: float) -> Activity:
+    """Rate and share of the events with an event at one of their 8 neighbours; ``counts``: (H, W) events per pixel.
+
+    Takes the counts so that the pipeline tallies a window's pixels once for this and its no-event mask.
+    """
+    height, width = counts.shape
+    total = float(counts.sum())
+    if duration_s <= 0 or total == 0:
         return Activity(0.0, 0.0)
-    counts = pixel_event_counts(window.events.x, window.events.y, width, height)
     active = np.pad(counts > 0, 1).astype(np.uint8)
     neighbours = np.zeros((height, width), np.uint8)
     for dy in (0, 1, 2):
@@ -59,8 +62,15 @@ def window_activity(window: Window, width: int, height: int) -> Activity:
             if dy != 1 or dx != 1:
                 neighbours += active[dy : dy + height, dx : dx + width]
     structured = float(counts[neighbours > 0].sum())
-    total = float(counts.sum())
-    return Activity(structured / (width * height) / duration_s, structured / total if total else 0.0)
+    return Activity(structured / (width * height) / duration_s, structured / total)
+
+
+def window_activity(window: Window, width: int, height: int) -> Activity:
+    """:func:`structured_activity` of a window's events on a ``width`` x ``height`` sensor (0, 0 if empty)."""
+    if width <= 0 or height <= 0 or len(window.events) == 0:
+        return Activity(0.0, 0.0)
+    counts = pixel_event_counts(window.events.x, window.events.y, width, height)
+    return structured_activity(counts, (window.t_end_ns - window.t_start_ns) / 1e9)
 
 
 @dataclass(frozen=True)
@@ -95,7 +105,7 @@ class HoldConfig:
 class StandstillHold:
     """Decides, window by window, whether the pipeline holds its last depth instead of stepping.
 
-    :meth:`quiet` is asked once per inferred window, in order; :meth:`reset` with the
+    :meth:`quiet` is asked once per inferred window, in order, with its :class:`Activity`; :meth:`reset` with the
     recurrent state (a discontinuity makes the old level meaningless).
     """
 
@@ -108,11 +118,9 @@ class StandstillHold:
         self._levels.clear()
         self._held_ns = 0
 
-    def quiet(self, window: Window, width: int, height: int) -> bool:
-        """True: hold this window.  False: step the network (and its level joins the reference)."""
+    def quiet(self, activity: Activity, duration_ns: int) -> bool:
+        """True: hold the window (``activity`` over ``duration_ns``).  False: step it; its level joins the reference."""
         cfg = self.config
-        activity = window_activity(window, width, height)
-        duration_ns = window.t_end_ns - window.t_start_ns
         if len(self._levels) >= cfg.min_history:
             reference = float(np.median(self._levels))
             quiet = activity.rate < cfg.ratio * reference and activity.fraction < cfg.max_fraction

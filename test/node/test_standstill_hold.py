@@ -51,17 +51,7 @@ class _Rates(StandstillHold):
     """The stage's decision rule driven by given activities (the activity itself is tested above)."""
 
     def run(self, rates: list[float], fraction: float = 0.3) -> list[bool]:
-        import e2depth_ros.standstill_hold as module
-
-        out = []
-        original = module.window_activity
-        try:
-            for k, rate in enumerate(rates):
-                module.window_activity = lambda *_a, rate=rate: Activity(rate, fraction)
-                out.append(self.quiet(_window(_batch([], [], []), k, T0 + k * 50 * MS), 64, 48))
-        finally:
-            module.window_activity = original
-        return out
+        return [self.quiet(Activity(rate, fraction), 50 * MS) for rate in rates]
 
 
 def test_a_drop_below_the_ratio_of_recent_motion_holds_until_motion_returns():
