@@ -40,8 +40,33 @@ def test_the_average_is_the_mean_of_every_weight_and_keeps_camera_and_provenance
     assert [s["step"] for s in sources] == [100, 200, 300]
     assert [s["weights_sha256"] for s in sources] == [load_checkpoint(p).sha256 for p in paths]
     assert [s["command"][-1] for s in sources] == ["1", "2", "3"]
+    assert [s["share"] for s in sources] == pytest.approx([1 / 3] * 3)
     # the first input's own steps and validation metrics do not describe the mean
     assert "metrics" not in avg.meta and "steps" not in avg.meta
+
+
+def test_weights_lean_the_mean_and_are_recorded_as_shares(tmp_path: Path) -> None:
+    paths = [_saved(tmp_path, s) for s in (1, 2)]
+    out = tmp_path / "weighted.pt"
+    assert main([*map(str, paths), "--weights", "3", "1", "--out", str(out)]) == 0
+    avg = load_checkpoint(out)
+    a, b = (load_checkpoint(p).model.state_dict() for p in paths)
+    for key, value in avg.model.state_dict().items():
+        torch.testing.assert_close(value.double(), 0.75 * a[key].double() + 0.25 * b[key].double(), rtol=0, atol=1e-7)
+    assert [s["share"] for s in avg.meta["averaged_from"]] == [0.75, 0.25]
+    # equal weights are the uniform mean, bit for bit
+    equal = average_checkpoints(paths, [2.0, 2.0]).model.state_dict()
+    for key, value in average_checkpoints(paths).model.state_dict().items():
+        assert torch.equal(value, equal[key])
+
+
+@pytest.mark.parametrize(
+    ("weights", "match"), [([1.0], "2 checkpoints"), ([1.0, 0.0], "positive"), ([1.0, float("nan")], "positive")]
+)
+def test_bad_weights_are_refused(tmp_path: Path, weights: list[float], match: str) -> None:
+    paths = [_saved(tmp_path, s) for s in (1, 2)]
+    with pytest.raises(ConfigError, match=match):
+        average_checkpoints(paths, weights)
 
 
 def test_different_models_are_not_averaged(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
