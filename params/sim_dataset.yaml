@@ -186,6 +186,31 @@ datasets:
     camera_height: [1.0, 2.4]
     variety: 2
     split: train
+  # more dusk and night at the DAVIS346 geometry for phase 24: the 18 val346 sequences score worst at
+  # dusk (abs_rel 0.38) and at night (delta1 0.49) with e2depth_sim_v6, and 12 dusk scenes (phase 21a)
+  # were the only new data that helped alone
+  davis346_dusk_b:
+    seed: 2063
+    sequences: 8
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: dusk
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: train
+  davis346_night:
+    seed: 2064
+    sequences: 8
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: night
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: train
   # held-out test sequences at the DAVIS346 geometry, one per lighting condition, as mcap bags for
   # `e2depth replay` (each is a one-sequence dataset: its single sequence sits in train/)
   test346_day:
