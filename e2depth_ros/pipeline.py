@@ -15,6 +15,9 @@ sensor's size (:meth:`set_input_focal`; ``CameraSetup.mode`` ``off`` disables it
 
 An optional :class:`~e2depth_ros.standstill_hold.StandstillHold` stage, built from ``hold``
 settings, skips the network on windows in which the camera stands still and repeats the last depth.
+An optional :class:`~e2depth_ros.ground_scale.GroundScale` stage, built from ``ground``
+settings (the camera's mounting height), rescales every depth image to the flat ground's
+geometry; it needs the input focal length.
 
 Call-order contract: ``ingest`` (and ``ingest_batch``, ``flush``, ``request_reset``,
 ``drop``) from one thread; ``infer`` from one (possibly other) thread, on windows
@@ -41,6 +44,7 @@ from e2depth_ros.errors import ConfigError, DecodeError
 from e2depth_ros.events.pixel_counts import pixel_event_counts
 from e2depth_ros.events.voxel_grid import VoxelGridBuilder
 from e2depth_ros.events.windowing import DEFAULT_MAX_GAP_NS, FixedDurationWindower
+from e2depth_ros.ground_scale import GroundScale, GroundScaleConfig
 from e2depth_ros.standstill_hold import HoldConfig, StandstillHold, structured_activity
 from e2depth_ros.types import DepthFrame, EventBatch, Window
 from msg_adapters import StreamDecoder
@@ -79,6 +83,8 @@ class PipelineCounters:
 
     ``windows == windows_inferred + windows_dropped + (windows not yet inferred)``;
     ``windows_held`` of the inferred ones repeated the last depth (standstill hold).
+    ``ground_skipped`` stepped windows left out of the ground scale (too few valid ground-band
+    pixels, or no input focal length); ``ground_scale`` the factor it last applied (1 when off).
     ``dropped_events`` adds the decoder's out-of-geometry events and the voxel
     builder's (events outside a configured ``width``/``height``); ``seq_gaps``
     counts EventPackets whose ``seq`` did not follow the previous one (lost messages).
@@ -92,6 +98,8 @@ class PipelineCounters:
     windows_inferred: int = 0
     windows_dropped: int = 0
     windows_held: int = 0
+    ground_skipped: int = 0
+    ground_scale: float = 1.0
     state_resets: int = 0
     resets_by_reason: dict[str, int] = field(default_factory=dict)
     seq_gaps: int = 0
@@ -129,6 +137,7 @@ class DepthPipeline:
         camera: canonical-camera settings; default ``auto`` with the estimator's training
             camera and no input focal length yet (so no transform until one is set).
         hold: settings of the standstill hold stage; None (default) steps the network on every window.
+        ground: settings of the ground scale stage; None (default) publishes the network's scale.
     """
 
     def __init__(
@@ -145,6 +154,7 @@ class DepthPipeline:
         windower: Windower | None = None,
         camera: CameraSetup | None = None,
         hold: HoldConfig | None = None,
+        ground: GroundScaleConfig | None = None,
     ) -> None:
         est_bins = getattr(estimator, "num_bins", num_bins)
         if est_bins != num_bins:
@@ -177,6 +187,8 @@ class DepthPipeline:
         self._stepped = False
         self._hold = StandstillHold(hold) if hold is not None else None
         self._last: tuple[np.ndarray, np.ndarray] | None = None  # (log depth, metres) of the last step
+        self._ground = GroundScale(ground) if ground is not None else None
+        self._ground_warned = False
 
     # ---- ingest side ---------------------------------------------------------------------
 
@@ -330,6 +342,8 @@ class DepthPipeline:
             self._last = None
             if self._hold is not None:
                 self._hold.reset()
+            if self._ground is not None:
+                self._ground.reset()
         duration_ns = window.t_end_ns - window.t_start_ns
         counts = None  # events per pixel, tallied once for the hold and the no-event mask
         if self._hold is not None or self._event_mask:
@@ -347,6 +361,10 @@ class DepthPipeline:
             self._stepped = True
             if self._hold is not None:
                 self._last = (log_depth, depth_m)
+            if self._ground is not None:
+                self._update_ground(depth_m, setup)
+        if self._ground is not None:
+            log_depth, depth_m = self._ground.apply(log_depth, self._estimator.encoding)
         extras: dict = {
             "window_index": window.index,
             "t_start_ns": window.t_start_ns,
@@ -354,11 +372,15 @@ class DepthPipeline:
             "reset": reason[0] if did_reset else None,
             "held": held,
         }
+        if self._ground is not None:
+            extras["ground_scale"] = self._ground.factor
         if self._event_mask:
             extras["event_mask"] = counts > 0  # pixels hit by at least one event of the window
         with self._lock:
             self._counters.windows_inferred += 1
             self._counters.windows_held += int(held)
+            if self._ground is not None:
+                self._counters.ground_scale = extras["ground_scale"]
             self._counters.dropped_events += int(dropped)
         return DepthFrame(
             stamp_ns=window.t_end_ns,
@@ -367,6 +389,20 @@ class DepthPipeline:
             frame_id=window.events.frame_id,
             extras=extras,
         )
+
+    def _update_ground(self, depth_m: np.ndarray, setup: CameraSetup) -> None:
+        """Feed one stepped depth image to the ground scale; without a focal length it cannot, and says so once."""
+        focal = setup.input_focal_px
+        if focal is None:
+            if not self._ground_warned:
+                log.warning("ground scale: no input focal length (focal_px or camera_info), the depth keeps its scale")
+                self._ground_warned = True
+            skipped = True
+        else:
+            skipped = not self._ground.update(depth_m, focal)
+        if skipped:
+            with self._lock:
+                self._counters.ground_skipped += 1
 
     def counters(self) -> PipelineCounters:
         """A consistent copy of the counters (safe from any thread)."""

@@ -17,11 +17,11 @@ import argparse
 import json
 import logging
 import sys
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
-from e2depth_ros.errors import E2DepthError
-from e2depth_ros.evaluation.runtime import add_runtime_arguments, hold_config, torch_threads
+from e2depth_ros.errors import ConfigError, E2DepthError
+from e2depth_ros.evaluation.runtime import add_runtime_arguments, ground_config, hold_config, torch_threads
 from e2depth_ros.evaluation.sequences import SPLITS, UNKNOWN, EvalSequence, find_sequences
 from e2depth_ros.evaluation.standstill import MOTION_STATES, MotionScores
 from e2depth_ros.evaluation.summary import (
@@ -33,6 +33,7 @@ from e2depth_ros.evaluation.summary import (
     headline,
     markdown_groups,
 )
+from e2depth_ros.ground_scale import GroundScaleConfig
 from e2depth_ros.standstill_hold import HoldConfig
 
 __all__ = ["build_parser", "evaluate", "main"]
@@ -63,6 +64,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sync", choices=("frames", "fixed"), default="frames", help="as e2depth replay (default frames)")
     p.add_argument("--max-frames", type=int, default=0, help="score at most N frames per sequence (0 = all)")
     add_runtime_arguments(p)
+    p.add_argument(
+        "--ground-from-meta",
+        action="store_true",
+        help="ground scale with each simulated sequence's own camera height and mounting pitch (its meta.json)",
+    )
     p.add_argument("--output", type=Path, help="write every sequence's metrics and the groups as JSON here")
     p.add_argument("--markdown", type=Path, help="write the group table as Markdown here (for a model card)")
     p.add_argument("--quiet", action="store_true", help="no tables on stdout")
@@ -77,16 +83,22 @@ def evaluate(
     sync: str = "frames",
     max_frames: int = 0,
     hold: HoldConfig | None = None,
+    ground: GroundScaleConfig | None = None,
+    ground_from_meta: bool = False,
 ) -> list[dict]:
     """Replay and score each sequence; one row per sequence with its ``model``, ``constant`` and ``motion`` values.
 
     ``hold``: the standstill hold stage's settings (None = every window steps the network).
+    ``ground``: the ground scale stage's (None = off); ``ground_from_meta`` gives it each
+    sequence's own recorded camera height and mounting pitch instead (simulated sequences).
     """
     from e2depth_ros.replay.runner import ReplayConfig, replay_bag
 
-    config = ReplayConfig(sync=sync, max_frames=max_frames, standstill_hold=hold)
+    config = ReplayConfig(sync=sync, max_frames=max_frames, standstill_hold=hold, ground=ground)
     rows = []
     for seq in sequences:
+        if ground_from_meta:
+            config = replace(config, ground=_recorded_ground(seq))
         baseline = ConstantBaseline(constant_m, max_depth=estimator.encoding.max_depth)
         motion = MotionScores(max_depth=estimator.encoding.max_depth)
 
@@ -109,6 +121,7 @@ def evaluate(
                 "input_focal_px": result.camera.get("input_focal_px"),
                 "frames_scored": result.frames_scored,
                 "windows_held": result.pipeline.get("windows_held", 0),
+                "ground_scale": result.ground_scale,
                 "model": headline(result.metrics),
                 "constant": baseline.result(),
                 "motion": motion.result(),
@@ -117,6 +130,14 @@ def evaluate(
         )
         log.info("%s: abs_rel %.3f delta1 %.3f", seq.name, rows[-1]["model"]["abs_rel"], rows[-1]["model"]["delta1"])
     return rows
+
+
+def _recorded_ground(seq: EvalSequence) -> GroundScaleConfig:
+    """The ground scale of a simulated sequence's own camera (its ``meta.json``); ConfigError without one."""
+    if seq.camera_height_m is None:
+        msg = f"{seq.name}: --ground-from-meta needs the camera height in its meta.json, which has none"
+        raise ConfigError(msg)
+    return GroundScaleConfig(camera_height_m=seq.camera_height_m, pitch_deg=seq.camera_pitch_deg or 0.0)
 
 
 def _sequence_table(rows: list[dict]) -> str:
@@ -157,6 +178,8 @@ def main(argv: list[str] | None = None) -> int:
                 sync=args.sync,
                 max_frames=args.max_frames,
                 hold=hold,
+                ground=ground_config(args),
+                ground_from_meta=args.ground_from_meta,
             )
     except E2DepthError as err:
         print(f"e2depth evaluate: error: {err}", file=sys.stderr)
@@ -175,6 +198,7 @@ def main(argv: list[str] | None = None) -> int:
         "sync": args.sync,
         "constant_m": args.constant_m,
         "standstill_hold": None if hold is None else asdict(hold),
+        "ground_from_meta": args.ground_from_meta,
         "group_by": key,
         "summary_keys": list(SUMMARY_KEYS),
         "groups": groups,

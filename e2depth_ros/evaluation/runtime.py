@@ -6,13 +6,14 @@ import argparse
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+from e2depth_ros.ground_scale import GroundScaleConfig
 from e2depth_ros.standstill_hold import HoldConfig
 
-__all__ = ["add_runtime_arguments", "hold_config", "torch_threads"]
+__all__ = ["add_runtime_arguments", "ground_config", "hold_config", "torch_threads"]
 
 
 def add_runtime_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--precision``, ``--device``, ``--threads`` and the standstill hold, as replay and evaluate take them."""
+    """``--precision``, ``--device``, ``--threads``, the standstill hold and the ground scale (replay, evaluate)."""
     parser.add_argument(
         "--precision", default="fp32", help="fp32 (reference), auto (by CPU features, as the node) or a fast path"
     )
@@ -31,6 +32,16 @@ def add_runtime_arguments(parser: argparse.ArgumentParser) -> None:
         "--hold-max-fraction", type=float, default=defaults.max_fraction, help="share of structured events"
     )
     hold.add_argument("--hold-max-s", type=float, default=defaults.max_hold_s, help="longest hold in seconds")
+    ground = parser.add_argument_group("ground scale (as the node's ground_camera_* parameters)")
+    ground.add_argument(
+        "--camera-height-m",
+        type=float,
+        default=0.0,
+        help="the camera's height above a flat ground: rescale the depth to it (0 = off, the default)",
+    )
+    ground.add_argument(
+        "--camera-pitch-deg", type=float, default=0.0, help="the optical axis' angle above the horizon (down < 0)"
+    )
 
 
 def hold_config(args: argparse.Namespace) -> HoldConfig | None:
@@ -41,6 +52,16 @@ def hold_config(args: argparse.Namespace) -> HoldConfig | None:
     if args.standstill_hold == "off":
         return None
     return HoldConfig(ratio=args.hold_ratio, max_fraction=args.hold_max_fraction, max_hold_s=args.hold_max_s)
+
+
+def ground_config(args: argparse.Namespace) -> GroundScaleConfig | None:
+    """The ground scale settings of :func:`add_runtime_arguments`'s options; None without a camera height.
+
+    Raises ConfigError for values outside their ranges.
+    """
+    if args.camera_height_m == 0:
+        return None
+    return GroundScaleConfig(camera_height_m=args.camera_height_m, pitch_deg=args.camera_pitch_deg)
 
 
 @contextmanager

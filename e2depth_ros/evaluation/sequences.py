@@ -37,6 +37,8 @@ class EvalSequence:
     lighting: str = UNKNOWN
     layout: str = UNKNOWN
     mean_speed_mps: float | None = None
+    camera_height_m: float | None = None
+    camera_pitch_deg: float | None = None
 
 
 def _read_json(path: Path) -> dict:
@@ -48,7 +50,7 @@ def _read_json(path: Path) -> dict:
 
 
 def _described(name: str, bag: Path, dataset: str, meta: dict) -> EvalSequence:
-    speed = meta.get("mean_speed_mps")
+    speed, height, pitch = (meta.get(k) for k in ("mean_speed_mps", "camera_height_m", "camera_pitch_bias_deg"))
     return EvalSequence(
         name=name,
         bag=bag,
@@ -56,6 +58,8 @@ def _described(name: str, bag: Path, dataset: str, meta: dict) -> EvalSequence:
         lighting=str(meta.get("lighting") or UNKNOWN),
         layout=str(meta.get("layout") or UNKNOWN),
         mean_speed_mps=float(speed) if isinstance(speed, int | float) else None,
+        camera_height_m=float(height) if isinstance(height, int | float) else None,
+        camera_pitch_deg=float(pitch) if isinstance(pitch, int | float) else None,
     )
 
 

@@ -274,6 +274,7 @@ class DepthCore:
                 event_mask=cfg.mask_no_events,
                 camera=self._camera_setup,
                 hold=cfg.hold,
+                ground=cfg.ground,
             )
             self._events_type = type_name
         qos = events_qos(cfg.reliability, cfg.qos_depth)

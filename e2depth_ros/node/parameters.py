@@ -23,6 +23,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from e2depth_ros.camera import CAMERA_MODES, SPLAT_MODES
 from e2depth_ros.depth_encoding import DEFAULT_ALPHA, DEFAULT_MAX_DEPTH_M
 from e2depth_ros.errors import ConfigError
+from e2depth_ros.ground_scale import GroundScaleConfig
 from e2depth_ros.model.precision import PRECISION_CHOICES
 from e2depth_ros.node.inference_worker import BACKLOG_POLICIES
 from e2depth_ros.node.qos import DEFAULT_EVENTS_DEPTH, RELIABILITY
@@ -132,6 +133,20 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "standstill_hold_max_s", HOLD_DEFAULTS.max_hold_s, "longest hold (s) before stepping again", low=0.05, high=1e6
     ),
+    ParamSpec(
+        "ground_camera_height_m",
+        0.0,
+        "the camera's height above a flat ground (m): rescale the depth to its geometry; 0 = off",
+        low=0.0,
+        high=100.0,
+    ),
+    ParamSpec(
+        "ground_camera_pitch_deg",
+        0.0,
+        "the optical axis' angle above the horizon (deg, tilted down < 0), with ground_camera_height_m",
+        low=-44.0,
+        high=44.0,
+    ),
     ParamSpec("max_backlog_windows", 2, "windows waiting for inference before the policy drops", low=1, high=10000),
     ParamSpec("backlog_policy", "drop_oldest", "which window a full backlog discards", choices=BACKLOG_POLICIES),
     ParamSpec(
@@ -195,6 +210,8 @@ class NodeConfig:
     standstill_hold_ratio: float
     standstill_hold_max_fraction: float
     standstill_hold_max_s: float
+    ground_camera_height_m: float
+    ground_camera_pitch_deg: float
     max_backlog_windows: int
     backlog_policy: str
     reset_on_time_jump_s: float
@@ -233,6 +250,13 @@ class NodeConfig:
             max_fraction=self.standstill_hold_max_fraction,
             max_hold_s=self.standstill_hold_max_s,
         )
+
+    @property
+    def ground(self) -> GroundScaleConfig | None:
+        """The ground scale stage's settings; None without a camera height."""
+        if self.ground_camera_height_m == 0:
+            return None
+        return GroundScaleConfig(camera_height_m=self.ground_camera_height_m, pitch_deg=self.ground_camera_pitch_deg)
 
     @property
     def valid_range_m(self) -> tuple[float, float]:

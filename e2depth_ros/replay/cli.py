@@ -18,7 +18,7 @@ from e2depth_ros.camera.cli import add_camera_arguments
 from e2depth_ros.errors import E2DepthError
 from e2depth_ros.evaluation.bag import DEFAULT_DEPTH_TOPIC, DEFAULT_EVENTS_TOPIC
 from e2depth_ros.evaluation.metrics import format_table
-from e2depth_ros.evaluation.runtime import add_runtime_arguments, hold_config, torch_threads
+from e2depth_ros.evaluation.runtime import add_runtime_arguments, ground_config, hold_config, torch_threads
 from e2depth_ros.replay.runner import SYNC_MODES, ReplayConfig, ReplayResult, replay_bag, save_predictions
 
 __all__ = ["build_parser", "main", "report"]
@@ -110,6 +110,7 @@ def main(argv: list[str] | None = None) -> int:
             camera_info_topic=args.camera_info_topic,
             splat=args.splat,
             standstill_hold=hold_config(args),
+            ground=ground_config(args),
         )
         pictures = None
         if args.video or args.frames:

@@ -40,6 +40,7 @@ from e2depth_ros.evaluation.bag import (
 from e2depth_ros.evaluation.frame_windows import FrameWindows
 from e2depth_ros.evaluation.metrics import CUTOFFS_M, MetricAccumulator
 from e2depth_ros.evaluation.shard_source import SHARD_EVENTS, EventChunk, open_ground_truth
+from e2depth_ros.ground_scale import GroundScaleConfig
 from e2depth_ros.replay.matching import Match, TimestampMatcher
 from e2depth_ros.standstill_hold import HoldConfig
 from e2depth_ros.types import EventBatch
@@ -64,7 +65,8 @@ class ReplayConfig:
     ``canonical_camera``, ``focal_px`` (0 = from ``camera_info_topic``), ``canonical_focal_px``
     (0 = the checkpoint's) and ``splat`` configure the canonical-camera stage;
     ``standstill_hold`` the :mod:`~e2depth_ros.standstill_hold` stage (default on, as in the
-    node; None steps the network on every window).
+    node; None steps the network on every window); ``ground`` the :mod:`~e2depth_ros.ground_scale`
+    stage (default off, as in the node: it needs the camera's height).
     """
 
     events_topic: str = DEFAULT_EVENTS_TOPIC
@@ -82,6 +84,7 @@ class ReplayConfig:
     camera_info_topic: str = DEFAULT_CAMERA_INFO_TOPIC
     splat: str = "area"
     standstill_hold: HoldConfig | None = field(default_factory=HoldConfig)
+    ground: GroundScaleConfig | None = None
 
     def __post_init__(self) -> None:
         if self.canonical_camera not in CAMERA_MODES:
@@ -128,6 +131,7 @@ class ReplayResult:
     pipeline: dict = field(default_factory=dict)
     camera: dict = field(default_factory=dict)
     standstill_hold: dict | None = None
+    ground_scale: dict | None = None
     predictions_kept: list[Match] = field(default_factory=list, repr=False)
 
     def as_dict(self) -> dict:
@@ -239,6 +243,7 @@ def replay_bag(
             windower=FrameWindows(bag.depth_stamps()) if frame_sync else None,
             camera=camera,
             hold=cfg.standstill_hold,
+            ground=cfg.ground,
         )
 
         def windows_of(item: EventMessage | EventChunk) -> list:
@@ -284,6 +289,7 @@ def replay_bag(
     result.predictions_kept = scorer.kept
     result.camera = pipeline.camera_description()
     result.standstill_hold = asdict(cfg.standstill_hold) if cfg.standstill_hold is not None else None
+    result.ground_scale = asdict(cfg.ground) if cfg.ground is not None else None
     result.wall_s = time.perf_counter() - t0
     log.info(
         "replayed %s: %d predictions, %d/%d ground-truth frames scored in %.1f s",

@@ -106,3 +106,30 @@ def test_a_stop_in_the_stream_is_held_and_counted(make_node, tiny_checkpoint, sc
     stats = node.stats()
     assert stats["windows_inferred"] == 12 and stats["windows_dropped"] == 0
     assert stats["windows_held"] == (4 if hold == "true" else 0)  # the stop's 200 ms
+    assert stats["ground_scale"] == 1.0 and stats["ground_skipped"] == 0  # off by default
+
+
+def test_the_camera_height_rescales_the_depth_and_is_reported(make_node, tiny_checkpoint, scene):
+    """With ``ground_camera_height_m`` and a focal length the node applies the ground scale; without one it says so."""
+    import time
+
+    from msg_adapters import encode_event_array
+
+    def run(*params: str) -> dict:
+        node, _ = make_node(
+            f"checkpoint:={tiny_checkpoint}", "events_type:=dvs_msgs/msg/EventArray", "max_backlog_windows:=1000",
+            "ground_camera_height_m:=2.0", "ground_camera_pitch_deg:=-2.0", *params,
+        )  # fmt: skip
+        batch = scene.moving_bar(1_000_000_000, 300 * scene.ms)
+        for part in scene.split(batch, int(batch.t[0]), 10 * scene.ms):
+            node._on_events(encode_event_array(part))
+        deadline = time.monotonic() + 60.0
+        while node.stats().get("windows_inferred", 0) < 5 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        return node.stats()
+
+    scaled = run("focal_px:=50.0")
+    assert scaled["windows_inferred"] == 5 and scaled["ground_skipped"] == 0
+    assert scaled["ground_scale"] != 1.0
+    blind = run()  # no focal_px and no camera_info: the ground plane is unknown
+    assert blind["ground_skipped"] == blind["windows_inferred"] == 5 and blind["ground_scale"] == 1.0

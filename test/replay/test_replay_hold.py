@@ -1,4 +1,7 @@
-"""Replay and evaluate run the standstill hold as the node does: a shard that drives, stops and drives on."""
+"""Replay and evaluate run the node's stages as it does: a shard that drives, stops and drives on.
+
+The standstill hold (on by default) and the ground scale (with a camera height).
+"""
 
 from __future__ import annotations
 
@@ -41,6 +44,7 @@ def shard(tmp_path_factory: pytest.TempPathFactory) -> Path:
     stamps = T0 + 50 * MS * np.arange(1, FRAMES + 1)
     depth = np.broadcast_to(np.linspace(4.0, 30.0, W, dtype=np.float32), (FRAMES, H, W)).copy()
     meta = {"width": W, "height": H, "lighting": "day", "layout": "street", "split": "test", "name": "seq_000"}
+    meta |= {"fx": 40.0, "fy": 40.0, "cx": W / 2, "cy": H / 2, "camera_height_m": 2.2, "camera_pitch_bias_deg": -1.0}
     seq_dir = write_sequence(root / "test" / "seq_000", _events(), depth, stamps, meta)
     doc = {"sequences": [{"name": "seq_000", "path": "test/seq_000", "split": "test"}]}
     (root / "dataset.json").write_text(json.dumps(doc))
@@ -78,3 +82,44 @@ def test_evaluate_records_the_hold_and_refuses_bad_settings(shard: Path, tiny_ch
     assert main([*args, "--hold-ratio", "1.5"]) == 1
     err = capsys.readouterr().err.strip()
     assert err == "e2depth evaluate: error: standstill hold ratio must be in (0, 1), got 1.5"
+
+
+def test_replay_rescales_to_the_camera_height_and_refuses_a_bad_one(shard: Path, tiny_checkpoint: Path, tmp_path: Path):
+    from e2depth_ros.replay.cli import main
+
+    args = [str(shard), "--checkpoint", str(tiny_checkpoint), "--threads", "1"]
+    preds = {}
+    for name, extra in (("plain", []), ("ground", ["--camera-height-m", "2.2", "--camera-pitch-deg", "-1"])):
+        out, pairs = tmp_path / f"{name}.json", tmp_path / f"{name}.npz"
+        assert main([*args, *extra, "--output", str(out), "--save-predictions", str(pairs)]) == 0
+        preds[name] = (json.loads(out.read_text()), np.load(pairs)["pred_m"])
+    (plain, a), (ground, b) = preds["plain"], preds["ground"]
+    assert plain["ground_scale"] is None
+    assert ground["ground_scale"]["camera_height_m"] == 2.2 and ground["ground_scale"]["pitch_deg"] == -1.0
+    ratio = b[-1] / a[-1]
+    near = a[-1] < 40.0  # under the clip distance after scaling too
+    assert np.ptp(ratio[near]) < 1e-3 * ratio[near].mean() and abs(ratio[near].mean() - 1) > 0.01  # one scale
+    assert main([*args, "--camera-height-m", "-2"]) == 1
+
+
+def test_evaluate_takes_each_sequences_recorded_height(shard: Path, tiny_checkpoint: Path, tmp_path: Path, capsys):
+    from e2depth_ros.evaluation.cli import main
+
+    root = shard.parents[1]
+    out = tmp_path / "eval.json"
+    args = [str(root), "--checkpoint", str(tiny_checkpoint), "--threads", "1", "--quiet", "--output", str(out)]
+    assert main([*args, "--ground-from-meta"]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["ground_from_meta"] and doc["sequences"][0]["ground_scale"]["camera_height_m"] == 2.2
+    assert doc["sequences"][0]["ground_scale"]["pitch_deg"] == -1.0
+    assert main(args) == 0
+    assert json.loads(out.read_text())["sequences"][0]["ground_scale"] is None  # off unless asked for
+    meta_path = shard / "meta.json"
+    meta = json.loads(meta_path.read_text())
+    del meta["camera_height_m"]
+    meta_path.write_text(json.dumps(meta))
+    try:
+        assert main([*args, "--ground-from-meta"]) == 1
+        assert "needs the camera height in its meta.json" in capsys.readouterr().err
+    finally:
+        meta_path.write_text(json.dumps({**meta, "camera_height_m": 2.2}))

@@ -1,0 +1,137 @@
+"""Correct the depth's metric scale from the camera's known mounting height over a flat ground.
+
+A monocular network has to guess the camera's height above the ground from the scene, and the
+ground rows of an image look alike from 1 m and from 2.4 m up.  On the simulator's 18 val346
+sequences (heights 1.25-2.35 m) the shipped model predicts as if from about 1.7 m: a camera
+2.35 m up gets depth 1.3-1.5x too short, δ1 as low as 0.12-0.40.  A robot knows its camera's
+height and pitch, and with them the depth of every ground pixel of a flat road is geometry:
+
+    Z(v) = h / (cos(pitch) (v - cy) / fy - sin(pitch))
+
+(rows ``v`` below the horizon; pitch positive when the optical axis points above the horizon).
+This stage compares the predicted depth with that plane in the bottom ``band_fraction`` of the
+image, takes the median log ratio (robust to a car or a kerb in part of the band), and scales
+the whole depth image by the median of the last ``history`` stepped windows' ratios, clamped
+to ``[1 / max_factor, max_factor]``; the far end stays the encoding's clip distance.  Off
+unless a height is given: a wrong height gives a wrong scale, which is worse than none.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from e2depth_ros.errors import ConfigError
+
+if TYPE_CHECKING:
+    from e2depth_ros.depth_encoding import DepthEncoding
+
+__all__ = ["GroundScale", "GroundScaleConfig"]
+
+
+@dataclass(frozen=True)
+class GroundScaleConfig:
+    """The mounting and the rule's settings (module docstring).
+
+    ``camera_height_m``: the optical centre's height above the ground; ``pitch_deg``: the optical
+    axis' angle above the horizon (negative when tilted down); ``principal_row``: cy in pixels of
+    the depth image (None: its centre row).  The other defaults were chosen on the 18 val346
+    sequences: the bottom 15 % of the rows, ground up to 40 m, a median over 5 windows (0.25 s,
+    so that one window whose band a passing car fills does not set the scale alone; a single
+    window scored 0.003 abs_rel better), at least 10 % of the band's pixels valid.
+    """
+
+    camera_height_m: float
+    pitch_deg: float = 0.0
+    principal_row: float | None = None
+    band_fraction: float = 0.15
+    max_ground_m: float = 40.0
+    history: int = 5
+    min_valid_fraction: float = 0.1
+    max_factor: float = 2.5
+
+    def __post_init__(self) -> None:
+        checks = (
+            ("camera_height_m", self.camera_height_m, 0.0, 100.0),
+            ("band_fraction", self.band_fraction, 0.0, 0.5),
+            ("max_ground_m", self.max_ground_m, 0.0, 1e4),
+            ("min_valid_fraction", self.min_valid_fraction, 0.0, 1.0),
+        )
+        for name, value, lo, hi in checks:
+            if not (math.isfinite(value) and lo < value <= hi):
+                msg = f"ground scale: {name} must be in ({lo}, {hi}], got {value}"
+                raise ConfigError(msg)
+        if not (math.isfinite(self.pitch_deg) and abs(self.pitch_deg) < 45.0):
+            msg = f"ground scale: pitch_deg must be within (-45, 45) degrees, got {self.pitch_deg}"
+            raise ConfigError(msg)
+        if self.history < 1:
+            msg = f"ground scale: history must be >= 1 window, got {self.history}"
+            raise ConfigError(msg)
+        if not (math.isfinite(self.max_factor) and self.max_factor > 1.0):
+            msg = f"ground scale: max_factor must be > 1, got {self.max_factor}"
+            raise ConfigError(msg)
+        if self.principal_row is not None and not math.isfinite(self.principal_row):
+            msg = f"ground scale: principal_row must be a finite number of pixels, got {self.principal_row}"
+            raise ConfigError(msg)
+
+
+class GroundScale:
+    """One stream's scale correction: ``update`` with each stepped depth, ``apply`` to each published one."""
+
+    def __init__(self, config: GroundScaleConfig) -> None:
+        self.config = config
+        self._ratios: deque[float] = deque(maxlen=config.history)
+        self._plane: np.ndarray | None = None
+        self._plane_key: tuple | None = None
+
+    def reset(self) -> None:
+        """Forget the ratios (a stream discontinuity or a new camera)."""
+        self._ratios.clear()
+
+    @property
+    def factor(self) -> float:
+        """The scale now applied: the median of the recent ratios, clamped; 1 before any."""
+        if not self._ratios:
+            return 1.0
+        limit = math.log(self.config.max_factor)
+        return math.exp(min(max(float(np.median(self._ratios)), -limit), limit))
+
+    def _ground_band(self, height: int, focal_px: float) -> np.ndarray:
+        """(band rows,) depth of the flat ground in the band's rows; NaN above the horizon or past ``max_ground_m``."""
+        key = (height, focal_px)
+        if self._plane_key != key:
+            cfg = self.config
+            cy = cfg.principal_row if cfg.principal_row is not None else height / 2.0
+            rows = np.arange(height - max(1, round(cfg.band_fraction * height)), height) + 0.5
+            pitch = math.radians(cfg.pitch_deg)
+            den = math.cos(pitch) * (rows - cy) / focal_px - math.sin(pitch)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                plane = np.where(den > 0, cfg.camera_height_m / den, np.nan)
+            plane[plane > cfg.max_ground_m] = np.nan
+            self._plane, self._plane_key = plane, key
+        return self._plane
+
+    def update(self, depth_m: np.ndarray, focal_px: float) -> bool:
+        """Add the ratio of one stepped (H, W) depth image in metres; False (none added) if the band is unusable."""
+        plane = self._ground_band(depth_m.shape[0], focal_px)
+        pred = depth_m[depth_m.shape[0] - plane.shape[0] :]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.log(plane[:, None] / pred)
+        ratio = ratio[np.isfinite(ratio)]
+        if ratio.size < self.config.min_valid_fraction * pred.size:
+            return False
+        self._ratios.append(float(np.median(ratio)))
+        return True
+
+    def apply(self, log_depth: np.ndarray, encoding: DepthEncoding) -> tuple[np.ndarray, np.ndarray]:
+        """(log depth, metres) scaled by :attr:`factor`, capped at the encoding's ``max_depth`` as the network's are.
+
+        Scaling shifts the normalised log depth by ln(factor) / alpha; the far end stays the clip distance.
+        """
+        factor = self.factor
+        shifted = np.minimum(log_depth + math.log(factor) / encoding.alpha, 1.0).astype(np.float32, copy=False)
+        return shifted, encoding.to_metric(shifted).astype(np.float32, copy=False)
