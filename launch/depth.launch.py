@@ -40,6 +40,8 @@ ARGUMENTS = (
     ("camera_info_topic", "", "CameraInfo topic (intrinsics, canonical camera, ~/points); replaces a file source"),
     ("camera_info_file", "", "camera_calibration YAML instead of a topic; replaces a topic source"),
     ("checkpoint", "", "E2Depth checkpoint; empty = the params file's (or the shipped model)"),
+    ("camera_height_m", "", "camera height above a flat ground (m) for the ground scale; empty = the params file's"),
+    ("camera_pitch_deg", "", "optical axis above the horizon (deg, down < 0); empty = the params file's"),
     ("use_sim_time", "false", "use /clock (bag playback with --clock)"),
     ("lifecycle", "false", "true: run the managed depth_lifecycle_node instead of depth_node"),
     ("autostart", "true", "lifecycle only: configure and activate the node at launch"),
@@ -49,6 +51,15 @@ ARGUMENTS = (
 
 def _is_true(value: str) -> bool:
     return value.strip().lower() in {"true", "1", "yes", "on"}
+
+
+def _number(name: str, value: str) -> float:
+    """A launch argument that must be a number of metres or degrees; a clear error otherwise."""
+    try:
+        return float(value)
+    except ValueError:
+        msg = f"launch argument {name} must be a number, got {value!r}"
+        raise ValueError(msg) from None
 
 
 def _file_parameters(path: str, fqn: str) -> dict:
@@ -70,6 +81,9 @@ def _nodes(context: LaunchContext) -> list:
     for name in ("events_topic", "checkpoint"):
         if arg[name]:
             params[name] = arg[name]
+    for name, param in (("camera_height_m", "ground_camera_height_m"), ("camera_pitch_deg", "ground_camera_pitch_deg")):
+        if arg[name]:
+            params[param] = _number(name, arg[name])
     if arg["camera_info_topic"]:
         params.update(camera_info_topic=arg["camera_info_topic"], camera_info_file="")
     if arg["camera_info_file"]:  # both given: the node refuses them with one clear error

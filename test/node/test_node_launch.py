@@ -122,7 +122,8 @@ def test_launch_plain_node_with_sim_time(ros_spawn, unique_topic, tmp_path, scen
     ns = unique_topic("plain").rsplit("/", 1)[0]
     launch = ros_spawn([
         ROS2, "launch", "e2depth_ros", "depth.launch.py", f"params_file:={params}", f"namespace:={ns}",
-        f"events_topic:={ns}/events", f"checkpoint:={tiny_checkpoint}", "use_sim_time:=true", *SLOW_EXIT,
+        f"events_topic:={ns}/events", f"checkpoint:={tiny_checkpoint}", "use_sim_time:=true",
+        "camera_height_m:=1.5", *SLOW_EXIT,
     ])  # fmt: skip
     _, messages = _stream(scene)
     plan = {"topic": f"{ns}/events", "type": DVS_EVENT_ARRAY, "node": f"{ns}/depth_node", "connect_timeout": 90.0,
@@ -130,6 +131,8 @@ def test_launch_plain_node_with_sim_time(ros_spawn, unique_topic, tmp_path, scen
     phase = _run_harness(ros_spawn, tmp_path, plan, launch)
     assert [d["stamp_ns"] for d in phase["depth"]] == [T0 + (k + 1) * WINDOW_NS for k in range(5)]
     assert phase["stats"]["lifecycle_state"] == "active" and phase["stats"]["events_type"] == DVS_EVENT_ARRAY
+    # camera_height_m reached the node's ground scale; with no focal length it counts every window as skipped
+    assert phase["stats"]["ground_skipped"] == phase["stats"]["windows_inferred"] > 0
     # use_sim_time reached the node: with no /clock its ROS time is 0 (stats run on the steady clock)
     assert [d["stamp_ns"] for d in phase["diagnostics"]] == [0]
     rc = launch.stop(timeout=40)
@@ -142,7 +145,7 @@ def test_ros2_run_and_launch_arguments(ros_spawn):
     assert args.wait(60) == 0
     shown = args.output()
     for name in ("params_file", "namespace", "events_topic", "camera_info_topic", "camera_info_file",
-                 "use_sim_time", "lifecycle", "autostart"):  # fmt: skip
+                 "use_sim_time", "lifecycle", "autostart", "camera_height_m", "camera_pitch_deg"):  # fmt: skip
         assert f"'{name}'" in shown, shown
     helped = ros_spawn([ROS2, "run", "e2depth_ros", "depth_lifecycle_node", "--help"])
     assert helped.wait(60) == 0 and "points_organized" in helped.output() and "managed" in helped.output()
