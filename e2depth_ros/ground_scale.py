@@ -54,6 +54,11 @@ class GroundScaleConfig:
     min_valid_fraction: float = 0.1
     max_factor: float = 2.5
 
+    @classmethod
+    def for_mounting(cls, camera_height_m: float, pitch_deg: float) -> GroundScaleConfig | None:
+        """The settings for a camera mounted ``camera_height_m`` up; None at 0, the node's and CLIs' "off"."""
+        return None if camera_height_m == 0 else cls(camera_height_m=camera_height_m, pitch_deg=pitch_deg)
+
     def __post_init__(self) -> None:
         checks = (
             ("camera_height_m", self.camera_height_m, 0.0, 100.0),
@@ -127,11 +132,16 @@ class GroundScale:
         self._ratios.append(float(np.median(ratio)))
         return True
 
-    def apply(self, log_depth: np.ndarray, encoding: DepthEncoding) -> tuple[np.ndarray, np.ndarray]:
+    def apply(
+        self, log_depth: np.ndarray, depth_m: np.ndarray, encoding: DepthEncoding
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(log depth, metres) scaled by :attr:`factor`, capped at the encoding's ``max_depth`` as the network's are.
 
-        Scaling shifts the normalised log depth by ln(factor) / alpha; the far end stays the clip distance.
+        Scaling shifts the normalised log depth by ln(factor) / alpha and multiplies the metres
+        already converted from it; the far end stays the clip distance.
         """
         factor = self.factor
+        if factor == 1.0:
+            return log_depth, depth_m
         shifted = np.minimum(log_depth + math.log(factor) / encoding.alpha, 1.0).astype(np.float32, copy=False)
-        return shifted, encoding.to_metric(shifted).astype(np.float32, copy=False)
+        return shifted, np.minimum(depth_m * factor, encoding.max_depth).astype(np.float32, copy=False)

@@ -364,7 +364,7 @@ class DepthPipeline:
             if self._ground is not None:
                 self._update_ground(depth_m, setup)
         if self._ground is not None:
-            log_depth, depth_m = self._ground.apply(log_depth, self._estimator.encoding)
+            log_depth, depth_m = self._ground.apply(log_depth, depth_m, self._estimator.encoding)
         extras: dict = {
             "window_index": window.index,
             "t_start_ns": window.t_start_ns,

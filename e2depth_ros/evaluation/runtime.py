@@ -59,9 +59,7 @@ def ground_config(args: argparse.Namespace) -> GroundScaleConfig | None:
 
     Raises ConfigError for values outside their ranges.
     """
-    if args.camera_height_m == 0:
-        return None
-    return GroundScaleConfig(camera_height_m=args.camera_height_m, pitch_deg=args.camera_pitch_deg)
+    return GroundScaleConfig.for_mounting(args.camera_height_m, args.camera_pitch_deg)
 
 
 @contextmanager

@@ -254,9 +254,7 @@ class NodeConfig:
     @property
     def ground(self) -> GroundScaleConfig | None:
         """The ground scale stage's settings; None without a camera height."""
-        if self.ground_camera_height_m == 0:
-            return None
-        return GroundScaleConfig(camera_height_m=self.ground_camera_height_m, pitch_deg=self.ground_camera_pitch_deg)
+        return GroundScaleConfig.for_mounting(self.ground_camera_height_m, self.ground_camera_pitch_deg)
 
     @property
     def valid_range_m(self) -> tuple[float, float]:

@@ -37,7 +37,7 @@ def test_a_depth_predicted_from_the_wrong_height_is_rescaled_to_the_mounting(pit
     assert stage.update(predicted, F)
     assert stage.factor == pytest.approx(2.3 / 1.6, rel=1e-4)
     enc = DepthEncoding()
-    log_depth, depth = stage.apply(enc.to_log(predicted).astype(np.float32), enc)
+    log_depth, depth = stage.apply(enc.to_log(predicted).astype(np.float32), predicted, enc)
     np.testing.assert_allclose(depth, predicted * 2.3 / 1.6, rtol=1e-4)
     np.testing.assert_allclose(enc.to_metric(log_depth), depth, rtol=1e-5)
 
@@ -48,7 +48,7 @@ def test_the_far_end_stays_the_clip_distance_and_the_factor_is_clamped() -> None
     stage.update(_ground(0.5), F)  # 4x too near: clamped to 2.5x
     assert stage.factor == pytest.approx(2.5)
     far = np.full((H, W), 70.0, np.float32)
-    log_depth, depth = stage.apply(enc.to_log(far).astype(np.float32), enc)
+    log_depth, depth = stage.apply(enc.to_log(far).astype(np.float32), far, enc)
     np.testing.assert_allclose(depth, enc.max_depth)  # 175 m is past what the network can say
     assert log_depth.max() <= 1.0
 
