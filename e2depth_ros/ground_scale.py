@@ -12,8 +12,26 @@ height and pitch, and with them the depth of every ground pixel of a flat road i
 This stage compares the predicted depth with that plane in the bottom ``band_fraction`` of the
 image, takes the median log ratio (robust to a car or a kerb in part of the band), and scales
 the whole depth image by the median of the last ``history`` stepped windows' ratios, clamped
-to ``[1 / max_factor, max_factor]``; the far end stays the encoding's clip distance.  Off
-unless a height is given: a wrong height gives a wrong scale, which is worse than none.
+to ``[1 / max_factor, max_factor]``; the far end stays the encoding's clip distance.  A wrong
+height gives a wrong scale, which is worse than none.
+
+Two consequences of the same street geometry then shape the scaled image:
+
+* **The plane bounds the depth.**  A ray below the horizon meets the flat road at ``Z(v)`` unless
+  something stands in front of it, so no pixel there is farther than the road's depth.
+* **Depth does not fall going up a column** (``monotone_columns``): in a street every surface
+  stands on the road, and what is seen above an object is behind it, so a pixel predicted nearer
+  than ``columns_within_m`` takes the nearest depth above it in its column.  Pixels predicted
+  farther keep theirs: there the network mostly sees sky and far facades, which a near value
+  above would drag in (val18 RMSE 7.7 -> 9.1 m when the rule covered them).  Overhangs break the
+  rule (bridges, tunnels, tree canopies, ceilings), so it can be turned off on its own.
+
+On the 18 val346 sequences (evaluate's metric, per-frame means; the network alone 0.300 / 7.95 /
+0.603) with the recorded height and pitch, abs_rel / RMSE / δ1: the scale alone 0.236 / 7.75 /
+0.719, with the bound 0.225 / 7.73 / 0.727, with both priors 0.208 / 7.72 / 0.729.  The column
+rule without a known height lost δ1 (0.602), so it comes only with the stage.  Off unless a height
+is given; a scale from the network's own long-run implied height instead ("auto") gained on val
+but not on the tests, so it was left out (the model card).
 """
 
 from __future__ import annotations
@@ -42,7 +60,10 @@ class GroundScaleConfig:
     the depth image (None: its centre row).  The other defaults were chosen on the 18 val346
     sequences: the bottom 15 % of the rows, ground up to 40 m, a median over 5 windows (0.25 s,
     so that one window whose band a passing car fills does not set the scale alone; a single
-    window scored 0.003 abs_rel better), at least 10 % of the band's pixels valid.
+    window scored 0.003 abs_rel better), at least 10 % of the band's pixels valid;
+    ``monotone_columns`` the street prior of the module docstring (off where things overhang) for
+    pixels predicted nearer than ``columns_within_m`` (20 m: on val18 also 30 m and 50 m gained
+    abs_rel and δ1, at an RMSE worse than the scale's alone).
     """
 
     camera_height_m: float
@@ -53,11 +74,24 @@ class GroundScaleConfig:
     history: int = 5
     min_valid_fraction: float = 0.1
     max_factor: float = 2.5
+    monotone_columns: bool = True
+    columns_within_m: float = 20.0
 
     @classmethod
-    def for_mounting(cls, camera_height_m: float, pitch_deg: float) -> GroundScaleConfig | None:
+    def for_mounting(
+        cls, camera_height_m: float, pitch_deg: float, *, monotone_columns: bool = True
+    ) -> GroundScaleConfig | None:
         """The settings for a camera mounted ``camera_height_m`` up; None at 0, the node's and CLIs' "off"."""
-        return None if camera_height_m == 0 else cls(camera_height_m=camera_height_m, pitch_deg=pitch_deg)
+        if camera_height_m == 0:
+            return None
+        return cls(camera_height_m=camera_height_m, pitch_deg=pitch_deg, monotone_columns=monotone_columns)
+
+    def describe(self) -> str:
+        """One line for the log: the mounting, and whether the column rule is on."""
+        columns = f", near depth monotone up columns (< {self.columns_within_m:g} m)" if self.monotone_columns else ""
+        return (
+            f"ground scale: camera {self.camera_height_m:g} m above the ground, pitch {self.pitch_deg:g} deg{columns}"
+        )
 
     def __post_init__(self) -> None:
         checks = (
@@ -65,6 +99,7 @@ class GroundScaleConfig:
             ("band_fraction", self.band_fraction, 0.0, 0.5),
             ("max_ground_m", self.max_ground_m, 0.0, 1e4),
             ("min_valid_fraction", self.min_valid_fraction, 0.0, 1.0),
+            ("columns_within_m", self.columns_within_m, 0.0, 1e4),
         )
         for name, value, lo, hi in checks:
             if not (math.isfinite(value) and lo < value <= hi):
@@ -105,43 +140,50 @@ class GroundScale:
         limit = math.log(self.config.max_factor)
         return math.exp(min(max(float(np.median(self._ratios)), -limit), limit))
 
-    def _ground_band(self, height: int, focal_px: float) -> np.ndarray:
-        """(band rows,) depth of the flat ground in the band's rows; NaN above the horizon or past ``max_ground_m``."""
+    def _ground_rows(self, height: int, focal_px: float) -> np.ndarray:
+        """(height,) depth of the flat ground in each row; NaN at and above the horizon."""
         key = (height, focal_px)
         if self._plane_key != key:
             cfg = self.config
             cy = cfg.principal_row if cfg.principal_row is not None else height / 2.0
-            rows = np.arange(height - max(1, round(cfg.band_fraction * height)), height) + 0.5
+            rows = np.arange(height) + 0.5
             pitch = math.radians(cfg.pitch_deg)
             den = math.cos(pitch) * (rows - cy) / focal_px - math.sin(pitch)
             with np.errstate(divide="ignore", invalid="ignore"):
-                plane = np.where(den > 0, cfg.camera_height_m / den, np.nan)
-            plane[plane > cfg.max_ground_m] = np.nan
-            self._plane, self._plane_key = plane, key
+                self._plane = np.where(den > 0, cfg.camera_height_m / den, np.nan)
+            self._plane_key = key
         return self._plane
 
     def update(self, depth_m: np.ndarray, focal_px: float) -> bool:
         """Add the ratio of one stepped (H, W) depth image in metres; False (none added) if the band is unusable."""
-        plane = self._ground_band(depth_m.shape[0], focal_px)
-        pred = depth_m[depth_m.shape[0] - plane.shape[0] :]
+        cfg = self.config
+        band = max(1, round(cfg.band_fraction * depth_m.shape[0]))
+        plane = self._ground_rows(depth_m.shape[0], focal_px)[-band:]
+        pred = depth_m[-band:]
         with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.log(plane[:, None] / pred)
+            ratio = np.log(np.where(plane <= cfg.max_ground_m, plane, np.nan)[:, None] / pred)
         ratio = ratio[np.isfinite(ratio)]
-        if ratio.size < self.config.min_valid_fraction * pred.size:
+        if ratio.size < cfg.min_valid_fraction * pred.size:
             return False
         self._ratios.append(float(np.median(ratio)))
         return True
 
     def apply(
-        self, log_depth: np.ndarray, depth_m: np.ndarray, encoding: DepthEncoding
+        self, log_depth: np.ndarray, depth_m: np.ndarray, encoding: DepthEncoding, focal_px: float | None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(log depth, metres) scaled by :attr:`factor`, capped at the encoding's ``max_depth`` as the network's are.
+        """(log depth, metres): scaled by :attr:`factor`, bounded by the plane and by the column above.
 
-        Scaling shifts the normalised log depth by ln(factor) / alpha and multiplies the metres
-        already converted from it; the far end stays the clip distance.
+        The metres stay within the encoding's range and the log depth is re-encoded from them.
+        Without a focal length the plane is unknown (no ratio either): the inputs come back as given.
         """
-        factor = self.factor
-        if factor == 1.0:
+        if focal_px is None:
             return log_depth, depth_m
-        shifted = np.minimum(log_depth + math.log(factor) / encoding.alpha, 1.0).astype(np.float32, copy=False)
-        return shifted, np.minimum(depth_m * factor, encoding.max_depth).astype(np.float32, copy=False)
+        depth = depth_m.astype(np.float32) * np.float32(self.factor)  # float32 throughout: this runs every window
+        plane = self._ground_rows(depth_m.shape[0], focal_px)
+        bound = np.where(np.isfinite(plane), np.maximum(plane, encoding.min_depth), np.inf).astype(np.float32)
+        np.minimum(depth, bound[:, None], out=depth)
+        if self.config.monotone_columns:
+            above = np.fmin.accumulate(depth, axis=0)  # the nearest depth at or above each pixel
+            np.copyto(depth, above, where=depth < self.config.columns_within_m)
+        np.minimum(depth, np.float32(encoding.max_depth), out=depth)
+        return encoding.to_log(depth).astype(np.float32, copy=False), depth

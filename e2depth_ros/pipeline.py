@@ -17,7 +17,8 @@ An optional :class:`~e2depth_ros.standstill_hold.StandstillHold` stage, built fr
 settings, skips the network on windows in which the camera stands still and repeats the last depth.
 An optional :class:`~e2depth_ros.ground_scale.GroundScale` stage, built from ``ground``
 settings (the camera's mounting height), rescales every depth image to the flat ground's
-geometry; it needs the input focal length.
+geometry and bounds it by the street's (nothing below the horizon beyond the road, depth not
+falling up a column); it needs the input focal length.
 
 Call-order contract: ``ingest`` (and ``ingest_batch``, ``flush``, ``request_reset``,
 ``drop``) from one thread; ``infer`` from one (possibly other) thread, on windows
@@ -188,6 +189,8 @@ class DepthPipeline:
         self._hold = StandstillHold(hold) if hold is not None else None
         self._last: tuple[np.ndarray, np.ndarray] | None = None  # (log depth, metres) of the last step
         self._ground = GroundScale(ground) if ground is not None else None
+        if ground is not None:
+            log.info("%s", ground.describe())
         self._ground_warned = False
 
     # ---- ingest side ---------------------------------------------------------------------
@@ -364,7 +367,7 @@ class DepthPipeline:
             if self._ground is not None:
                 self._update_ground(depth_m, setup)
         if self._ground is not None:
-            log_depth, depth_m = self._ground.apply(log_depth, depth_m, self._estimator.encoding)
+            log_depth, depth_m = self._ground.apply(log_depth, depth_m, self._estimator.encoding, setup.input_focal_px)
         extras: dict = {
             "window_index": window.index,
             "t_start_ns": window.t_start_ns,

@@ -28,6 +28,7 @@ depth_node:
     standstill_hold_max_s: 30.0
     ground_camera_height_m: 0.0      # camera height above a flat ground (m): fixes the depth's scale; 0 = off
     ground_camera_pitch_deg: 0.0     # optical axis above the horizon (deg; tilted down < 0)
+    ground_monotone_columns: true    # with a height: near depth never falls going up a column (off under overhangs)
     publish_color: true
     stats_period_s: 5.0
     # canonical camera (docs/camera.md): the network runs in the shipped model's training camera

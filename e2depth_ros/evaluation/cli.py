@@ -85,12 +85,14 @@ def evaluate(
     hold: HoldConfig | None = None,
     ground: GroundScaleConfig | None = None,
     ground_from_meta: bool = False,
+    monotone_columns: bool = True,
 ) -> list[dict]:
     """Replay and score each sequence; one row per sequence with its ``model``, ``constant`` and ``motion`` values.
 
     ``hold``: the standstill hold stage's settings (None = every window steps the network).
     ``ground``: the ground scale stage's (None = off); ``ground_from_meta`` gives it each
-    sequence's own recorded camera height and mounting pitch instead (simulated sequences).
+    sequence's own recorded camera height and mounting pitch instead (simulated sequences), with
+    the street prior ``monotone_columns``.
     """
     from e2depth_ros.replay.runner import ReplayConfig, replay_bag
 
@@ -98,7 +100,7 @@ def evaluate(
     rows = []
     for seq in sequences:
         if ground_from_meta:
-            config = replace(config, ground=_recorded_ground(seq))
+            config = replace(config, ground=_recorded_ground(seq, monotone_columns))
         baseline = ConstantBaseline(constant_m, max_depth=estimator.encoding.max_depth)
         motion = MotionScores(max_depth=estimator.encoding.max_depth)
 
@@ -132,12 +134,14 @@ def evaluate(
     return rows
 
 
-def _recorded_ground(seq: EvalSequence) -> GroundScaleConfig:
+def _recorded_ground(seq: EvalSequence, monotone_columns: bool) -> GroundScaleConfig:
     """The ground scale of a simulated sequence's own camera (its ``meta.json``); ConfigError without one."""
     if seq.camera_height_m is None:
         msg = f"{seq.name}: --ground-from-meta needs the camera height in its meta.json, which has none"
         raise ConfigError(msg)
-    return GroundScaleConfig(camera_height_m=seq.camera_height_m, pitch_deg=seq.camera_pitch_deg or 0.0)
+    return GroundScaleConfig(
+        camera_height_m=seq.camera_height_m, pitch_deg=seq.camera_pitch_deg or 0.0, monotone_columns=monotone_columns
+    )
 
 
 def _sequence_table(rows: list[dict]) -> str:
@@ -180,6 +184,7 @@ def main(argv: list[str] | None = None) -> int:
                 hold=hold,
                 ground=ground_config(args),
                 ground_from_meta=args.ground_from_meta,
+                monotone_columns=args.monotone_columns,
             )
     except E2DepthError as err:
         print(f"e2depth evaluate: error: {err}", file=sys.stderr)

@@ -42,6 +42,12 @@ def add_runtime_arguments(parser: argparse.ArgumentParser) -> None:
     ground.add_argument(
         "--camera-pitch-deg", type=float, default=0.0, help="the optical axis' angle above the horizon (down < 0)"
     )
+    ground.add_argument(
+        "--no-monotone-columns",
+        dest="monotone_columns",
+        action="store_false",
+        help="with a camera height: leave out the street prior that near depth never falls up a column (overhangs)",
+    )
 
 
 def hold_config(args: argparse.Namespace) -> HoldConfig | None:
@@ -59,7 +65,9 @@ def ground_config(args: argparse.Namespace) -> GroundScaleConfig | None:
 
     Raises ConfigError for values outside their ranges.
     """
-    return GroundScaleConfig.for_mounting(args.camera_height_m, args.camera_pitch_deg)
+    return GroundScaleConfig.for_mounting(
+        args.camera_height_m, args.camera_pitch_deg, monotone_columns=args.monotone_columns
+    )
 
 
 @contextmanager

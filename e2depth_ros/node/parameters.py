@@ -147,6 +147,11 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         low=-44.0,
         high=44.0,
     ),
+    ParamSpec(
+        "ground_monotone_columns",
+        True,
+        "with ground_camera_height_m: near depth never falls going up a column (streets; false under bridges, trees)",
+    ),
     ParamSpec("max_backlog_windows", 2, "windows waiting for inference before the policy drops", low=1, high=10000),
     ParamSpec("backlog_policy", "drop_oldest", "which window a full backlog discards", choices=BACKLOG_POLICIES),
     ParamSpec(
@@ -212,6 +217,7 @@ class NodeConfig:
     standstill_hold_max_s: float
     ground_camera_height_m: float
     ground_camera_pitch_deg: float
+    ground_monotone_columns: bool
     max_backlog_windows: int
     backlog_policy: str
     reset_on_time_jump_s: float
@@ -254,7 +260,9 @@ class NodeConfig:
     @property
     def ground(self) -> GroundScaleConfig | None:
         """The ground scale stage's settings; None without a camera height."""
-        return GroundScaleConfig.for_mounting(self.ground_camera_height_m, self.ground_camera_pitch_deg)
+        return GroundScaleConfig.for_mounting(
+            self.ground_camera_height_m, self.ground_camera_pitch_deg, monotone_columns=self.ground_monotone_columns
+        )
 
     @property
     def valid_range_m(self) -> tuple[float, float]:

@@ -1,4 +1,8 @@
-"""The ground scale stage: the flat ground's depth from the camera's height fixes the depth's metric scale."""
+"""The ground scale stage: the flat ground's depth from the camera's height fixes the depth's metric scale.
+
+With it come the street's bounds: nothing below the horizon is farther than the road, and depth
+does not fall going up a column (unless ``monotone_columns`` is off).
+"""
 
 from __future__ import annotations
 
@@ -37,8 +41,8 @@ def test_a_depth_predicted_from_the_wrong_height_is_rescaled_to_the_mounting(pit
     assert stage.update(predicted, F)
     assert stage.factor == pytest.approx(2.3 / 1.6, rel=1e-4)
     enc = DepthEncoding()
-    log_depth, depth = stage.apply(enc.to_log(predicted).astype(np.float32), predicted, enc)
-    np.testing.assert_allclose(depth, predicted * 2.3 / 1.6, rtol=1e-4)
+    log_depth, depth = stage.apply(enc.to_log(predicted).astype(np.float32), predicted, enc, F)
+    np.testing.assert_allclose(depth, predicted * 2.3 / 1.6, rtol=1e-4)  # the road is the plane: no bound bites
     np.testing.assert_allclose(enc.to_metric(log_depth), depth, rtol=1e-5)
 
 
@@ -48,9 +52,64 @@ def test_the_far_end_stays_the_clip_distance_and_the_factor_is_clamped() -> None
     stage.update(_ground(0.5), F)  # 4x too near: clamped to 2.5x
     assert stage.factor == pytest.approx(2.5)
     far = np.full((H, W), 70.0, np.float32)
-    log_depth, depth = stage.apply(enc.to_log(far).astype(np.float32), far, enc)
-    np.testing.assert_allclose(depth, enc.max_depth)  # 175 m is past what the network can say
+    log_depth, depth = stage.apply(enc.to_log(far).astype(np.float32), far, enc, F)
+    np.testing.assert_allclose(depth[: H // 2], enc.max_depth)  # 175 m is past what the network can say
     assert log_depth.max() <= 1.0
+
+
+def test_nothing_below_the_horizon_is_farther_than_the_road() -> None:
+    """A hole in the predicted road is capped at the plane; a car, nearer than the road, keeps its depth."""
+    enc = DepthEncoding()
+    stage = GroundScale(GroundScaleConfig(camera_height_m=1.5, monotone_columns=False))
+    road = _ground(1.5)
+    stage.update(road, F)
+    predicted = road.copy()
+    predicted[-10:, :40] = 60.0  # predicted far where the road is 2-3 m away
+    predicted[-30:-10, 60:100] = 3.0  # a car
+    predicted[:20] = 75.0  # sky: above the horizon, no bound
+    _, depth = stage.apply(enc.to_log(predicted).astype(np.float32), predicted, enc, F)
+    np.testing.assert_allclose(depth[-10:, :40], road[-10:, :40], rtol=1e-4)
+    np.testing.assert_array_equal(depth[-30:-10, 60:100], 3.0)
+    np.testing.assert_array_equal(depth[:20], 75.0)
+
+
+@pytest.mark.parametrize("monotone", [True, False])
+def test_near_depth_does_not_fall_going_up_a_column_unless_turned_off(monotone: bool) -> None:
+    """Under the top of something 8 m away, pixels predicted at 15 m follow it; sky predicted far keeps its depth."""
+    enc = DepthEncoding()
+    stage = GroundScale(GroundScaleConfig(camera_height_m=1.5, monotone_columns=monotone, columns_within_m=20.0))
+    predicted = _ground(1.5).copy()
+    predicted[10:20, 70:80] = 8.0  # the top of something near, above ...
+    predicted[20:55, 70:75] = 15.0  # ... pixels predicted at a facade's depth
+    predicted[20:55, 75:80] = 60.0  # ... and pixels predicted as far as the sky
+    predicted[30, 5] = np.nan  # one invalid pixel does not spread down its column
+    stage.update(predicted, F)
+    _, depth = stage.apply(enc.to_log(predicted).astype(np.float32), predicted, enc, F)
+    np.testing.assert_array_equal(depth[20:55, 75:80], 60.0)
+    if monotone:
+        np.testing.assert_array_equal(depth[20:55, 70:75], 8.0)
+        assert np.isfinite(depth[31:, 5]).all()
+    else:
+        np.testing.assert_array_equal(depth[20:55, 70:75], 15.0)
+        assert np.isnan(depth[30, 5])
+
+
+def test_the_node_and_cli_settings_map_to_the_stage() -> None:
+    assert GroundScaleConfig.for_mounting(0.0, 0.0) is None  # 0 m: off
+    plain = GroundScaleConfig.for_mounting(1.4, 1.0, monotone_columns=False)
+    assert plain.camera_height_m == 1.4 and plain.pitch_deg == 1.0 and not plain.monotone_columns
+    assert "monotone" not in plain.describe()
+    street = GroundScaleConfig.for_mounting(1.4, 0.0)
+    assert "camera 1.4 m above the ground" in street.describe() and "monotone up columns (< 20 m)" in street.describe()
+
+
+def test_without_a_focal_length_the_depth_comes_back_as_given() -> None:
+    enc = DepthEncoding()
+    stage = GroundScale(GroundScaleConfig(camera_height_m=1.5))
+    predicted = np.full((H, W), 60.0, np.float32)
+    log_depth = enc.to_log(predicted).astype(np.float32)
+    out_log, out = stage.apply(log_depth, predicted, enc, None)
+    assert out is predicted and out_log is log_depth
 
 
 def test_cars_in_part_of_the_band_and_one_odd_window_do_not_set_the_scale() -> None:
@@ -85,6 +144,7 @@ def test_a_band_without_valid_depth_is_skipped() -> None:
         ({"camera_height_m": 1.5, "band_fraction": 0.8}, "band_fraction"),
         ({"camera_height_m": 1.5, "history": 0}, "history"),
         ({"camera_height_m": 1.5, "max_factor": 1.0}, "max_factor"),
+        ({"camera_height_m": 1.5, "columns_within_m": 0.0}, "columns_within_m"),
     ],
 )
 def test_bad_settings_are_refused(kwargs: dict, match: str) -> None:
@@ -104,15 +164,18 @@ def test_the_pipeline_publishes_the_rescaled_depth_and_counts_what_it_cannot_sca
     camera = CameraSetup(input_focal_px=50.0, input_source="test")
     scaled = _frames(DepthPipeline(DepthEstimator(model), camera=camera, ground=ground), events)
     assert len(scaled) == len(plain) == 6
+    enc = DepthEncoding()
     for a, b in zip(plain, scaled, strict=True):
         factor = b.extras["ground_scale"]
         assert factor != 1.0
-        near = a.depth_m * factor < 0.99 * DepthEncoding().max_depth
-        np.testing.assert_allclose(b.depth_m[near], a.depth_m[near] * factor, rtol=1e-4)
-        # the factor is the plane's over this very window's band (history 1)
+        # the factor is the plane's over this very window's band (history 1), applied with the street's bounds
         probe = GroundScale(ground)
         probe.update(a.depth_m, 50.0)
         assert factor == pytest.approx(probe.factor, rel=1e-5)
+        log_depth, depth = probe.apply(a.log_depth, a.depth_m, enc, 50.0)
+        np.testing.assert_allclose(b.depth_m, depth, rtol=1e-5)
+        np.testing.assert_allclose(b.log_depth, log_depth, atol=1e-6)
+        assert (b.depth_m <= a.depth_m * factor * (1 + 1e-5)).all()  # bounds only ever bring depth nearer
     assert "ground_scale" not in plain[0].extras
     # without a focal length the plane is unknown: the depth keeps its scale, with one warning and a count
     blind = DepthPipeline(DepthEstimator(model), ground=ground)

@@ -131,5 +131,7 @@ def test_the_camera_height_rescales_the_depth_and_is_reported(make_node, tiny_ch
     scaled = run("focal_px:=50.0")
     assert scaled["windows_inferred"] == 5 and scaled["ground_skipped"] == 0
     assert scaled["ground_scale"] != 1.0
+    plain_columns = run("focal_px:=50.0", "ground_monotone_columns:=false")
+    assert plain_columns["ground_scale"] == pytest.approx(scaled["ground_scale"], rel=1e-6)  # priors leave the scale
     blind = run()  # no focal_px and no camera_info: the ground plane is unknown
     assert blind["ground_skipped"] == blind["windows_inferred"] == 5 and blind["ground_scale"] == 1.0

@@ -88,17 +88,26 @@ def test_replay_rescales_to_the_camera_height_and_refuses_a_bad_one(shard: Path,
     from e2depth_ros.replay.cli import main
 
     args = [str(shard), "--checkpoint", str(tiny_checkpoint), "--threads", "1"]
+    ground = ["--camera-height-m", "2.2", "--camera-pitch-deg", "-1"]
     preds = {}
-    for name, extra in (("plain", []), ("ground", ["--camera-height-m", "2.2", "--camera-pitch-deg", "-1"])):
+    no_columns = [*ground, "--no-monotone-columns"]
+    runs = {"plain": [], "ground": ground, "no_columns": no_columns}
+    for name, extra in runs.items():
         out, pairs = tmp_path / f"{name}.json", tmp_path / f"{name}.npz"
         assert main([*args, *extra, "--output", str(out), "--save-predictions", str(pairs)]) == 0
         preds[name] = (json.loads(out.read_text()), np.load(pairs)["pred_m"])
-    (plain, a), (ground, b) = preds["plain"], preds["ground"]
+    (plain, a), (ground, b), (no_columns, c) = preds["plain"], preds["ground"], preds["no_columns"]
     assert plain["ground_scale"] is None
     assert ground["ground_scale"]["camera_height_m"] == 2.2 and ground["ground_scale"]["pitch_deg"] == -1.0
-    ratio = b[-1] / a[-1]
-    near = a[-1] < 40.0  # under the clip distance after scaling too
-    assert np.ptp(ratio[near]) < 1e-3 * ratio[near].mean() and abs(ratio[near].mean() - 1) > 0.01  # one scale
+    assert ground["ground_scale"]["monotone_columns"] and not no_columns["ground_scale"]["monotone_columns"]
+    top = slice(0, a.shape[1] // 4)  # above the horizon: no plane bound there, one scale
+    ratio = c[-1][top] / a[-1][top]
+    near = a[-1][top] < 40.0  # under the clip distance after scaling too
+    assert np.ptp(ratio[near]) < 1e-3 * ratio[near].mean() and abs(ratio[near].mean() - 1) > 0.01
+    within = ground["ground_scale"]["columns_within_m"]
+    street = np.where(c < within, np.fmin.accumulate(c, axis=1), c)  # the street prior on top
+    np.testing.assert_allclose(b, street, rtol=1e-6)
+    assert not np.array_equal(b, c)  # and it changed some pixels
     assert main([*args, "--camera-height-m", "-2"]) == 1
 
 
@@ -112,6 +121,9 @@ def test_evaluate_takes_each_sequences_recorded_height(shard: Path, tiny_checkpo
     doc = json.loads(out.read_text())
     assert doc["ground_from_meta"] and doc["sequences"][0]["ground_scale"]["camera_height_m"] == 2.2
     assert doc["sequences"][0]["ground_scale"]["pitch_deg"] == -1.0
+    assert doc["sequences"][0]["ground_scale"]["monotone_columns"]
+    assert main([*args, "--ground-from-meta", "--no-monotone-columns"]) == 0
+    assert not json.loads(out.read_text())["sequences"][0]["ground_scale"]["monotone_columns"]
     assert main(args) == 0
     assert json.loads(out.read_text())["sequences"][0]["ground_scale"] is None  # off unless asked for
     meta_path = shard / "meta.json"
