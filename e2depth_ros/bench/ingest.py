@@ -33,6 +33,10 @@ Standstill activity: the standstill hold's per-window count of structured events
 (:func:`~e2depth_ros.standstill_hold.window_activity`) on the same windows, against
 the voxel grid of that window (the stage it runs next to); the ratio is its cost
 relative to the grid.
+
+Ground scale: the stage's ``update`` + ``apply`` on one 346 x 260 depth image (a flat road
+seen from 1.6 m under a noisy facade), with and without the column rule, against the voxel
+grid of a 100k-event window; the ratio is its cost relative to the grid.
 """
 
 from __future__ import annotations
@@ -52,7 +56,9 @@ import numpy as np
 
 import msg_adapters as ma
 from e2depth_ros.bench.result import Result, best_of
+from e2depth_ros.depth_encoding import DepthEncoding
 from e2depth_ros.events.voxel_grid import events_to_voxel_grid
+from e2depth_ros.ground_scale import GroundScale, GroundScaleConfig
 from e2depth_ros.standstill_hold import window_activity
 from e2depth_ros.types import EventBatch, Window, new_event_batch
 from msg_adapters import backend
@@ -552,8 +558,40 @@ def _standstill_activity(quick: bool, repeat: int) -> list[Result]:
     return results
 
 
+def street_depth(height_m: float = 1.6, focal_px: float = 223.0, seed: int = 0) -> np.ndarray:
+    """(HEIGHT, WIDTH) metres: a flat road seen from ``height_m`` below a facade at 15-40 m, with 10 % noise."""
+    rng = np.random.default_rng(seed)
+    den = (np.arange(HEIGHT) + 0.5 - HEIGHT / 2) / focal_px
+    with np.errstate(divide="ignore"):
+        road = np.where(den > 0, height_m / np.maximum(den, 1e-9), np.inf)
+    facade = rng.uniform(15.0, 40.0, WIDTH)
+    depth = np.minimum(road[:, None], facade[None, :]) * rng.uniform(0.9, 1.1, (HEIGHT, WIDTH))
+    return np.minimum(depth, 80.0).astype(np.float32)
+
+
+def _ground_stage(repeat: int, focal_px: float = 223.0) -> list[Result]:
+    enc = DepthEncoding()
+    depth = street_depth(focal_px=focal_px)
+    log_depth = enc.to_log(depth).astype(np.float32)
+    batch = davis_window(100_000)
+    grid_ms = best_of(lambda: events_to_voxel_grid(batch.x, batch.y, batch.t, batch.p, BINS, WIDTH, HEIGHT), repeat)
+    results = []
+    for columns in (True, False):
+        stage = GroundScale(GroundScaleConfig(camera_height_m=1.5, monotone_columns=columns))
+
+        def step(stage: GroundScale = stage) -> None:
+            stage.update(depth, focal_px)
+            stage.apply(log_depth, depth, enc, focal_px)
+
+        ms = best_of(step, repeat) * 1e3
+        name = f"ground scale {WIDTH}x{HEIGHT}" + ("" if columns else " without the column rule")
+        results.append(Result(SECTION, name, ms, "ms", grid_ms * 1e3, "voxel grid 100k", ms / (grid_ms * 1e3)))
+    log.info("ingest: ground scale done")
+    return results
+
+
 def run(quick: bool) -> list[Result]:
-    """Decode sweep, driver-like streams, voxel grids and the standstill activity; see the module docstring."""
+    """Decode sweep, driver-like streams, voxel grids, standstill activity, ground scale; see the module docstring."""
     spent = ma.warmup()
     log.info(
         "ingest: %s; numba %s (scans ready in %.2f s)",
@@ -568,4 +606,5 @@ def run(quick: bool) -> list[Result]:
         _construction(budget / 2),
         *_voxel_grids(quick, 3 if quick else 5),
         *_standstill_activity(quick, 3 if quick else 5),
+        *_ground_stage(3 if quick else 5),
     ]

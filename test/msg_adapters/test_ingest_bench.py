@@ -89,3 +89,11 @@ def test_standstill_activity_lines_time_the_count_against_the_voxel_grid_of_the_
     for r in results:
         assert r.unit == "ms" and r.value > 0 and r.baseline > 0 and r.baseline_name == "voxel grid"
         assert r.ratio == pytest.approx(r.value / r.baseline)
+
+
+def test_ground_scale_lines_time_the_stage_with_and_without_the_column_rule():
+    results = ingest._ground_stage(repeat=1)
+    assert [r.name for r in results] == ["ground scale 346x260", "ground scale 346x260 without the column rule"]
+    for r in results:
+        assert r.unit == "ms" and r.value > 0 and r.baseline > 0 and r.baseline_name == "voxel grid 100k"
+        assert r.ratio == pytest.approx(r.value / r.baseline)
