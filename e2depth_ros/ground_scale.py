@@ -125,20 +125,19 @@ class GroundScale:
     def __init__(self, config: GroundScaleConfig) -> None:
         self.config = config
         self._ratios: deque[float] = deque(maxlen=config.history)
+        self._factor = 1.0
         self._plane: np.ndarray | None = None
         self._plane_key: tuple | None = None
 
     def reset(self) -> None:
         """Forget the ratios (a stream discontinuity or a new camera)."""
         self._ratios.clear()
+        self._factor = 1.0
 
     @property
     def factor(self) -> float:
         """The scale now applied: the median of the recent ratios, clamped; 1 before any."""
-        if not self._ratios:
-            return 1.0
-        limit = math.log(self.config.max_factor)
-        return math.exp(min(max(float(np.median(self._ratios)), -limit), limit))
+        return self._factor
 
     def _ground_rows(self, height: int, focal_px: float) -> np.ndarray:
         """(height,) depth of the flat ground in each row; NaN at and above the horizon."""
@@ -166,6 +165,8 @@ class GroundScale:
         if ratio.size < cfg.min_valid_fraction * pred.size:
             return False
         self._ratios.append(float(np.median(ratio)))
+        limit = math.log(cfg.max_factor)  # the factor changes only here: apply and the stats read it per window
+        self._factor = math.exp(min(max(float(np.median(self._ratios)), -limit), limit))
         return True
 
     def apply(
