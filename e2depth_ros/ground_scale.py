@@ -57,7 +57,9 @@ class GroundScaleConfig:
 
     ``camera_height_m``: the optical centre's height above the ground; ``pitch_deg``: the optical
     axis' angle above the horizon (negative when tilted down); ``principal_row``: cy in pixels of
-    the depth image (None: its centre row).  The other defaults were chosen on the 18 val346
+    the depth image, pixel centres at integer rows as in a CameraInfo's ``K`` (None: the camera's,
+    passed to :meth:`GroundScale.update` and :meth:`GroundScale.apply`, else the centre row).
+    The other defaults were chosen on the 18 val346
     sequences: the bottom 15 % of the rows, ground up to 40 m, a median over 5 windows (0.25 s,
     so that one window whose band a passing car fills does not set the scale alone; a single
     window scored 0.003 abs_rel better), at least 10 % of the band's pixels valid;
@@ -139,13 +141,13 @@ class GroundScale:
         """The scale now applied: the median of the recent ratios, clamped; 1 before any."""
         return self._factor
 
-    def _ground_rows(self, height: int, focal_px: float) -> np.ndarray:
+    def _ground_rows(self, height: int, focal_px: float, principal_row: float | None) -> np.ndarray:
         """(height,) depth of the flat ground in each row; NaN at and above the horizon."""
-        key = (height, focal_px)
+        cfg = self.config
+        cy = next(r for r in (cfg.principal_row, principal_row, (height - 1) / 2.0) if r is not None)
+        key = (height, focal_px, cy)
         if self._plane_key != key:
-            cfg = self.config
-            cy = cfg.principal_row if cfg.principal_row is not None else height / 2.0
-            rows = np.arange(height) + 0.5
+            rows = np.arange(height, dtype=np.float64)
             pitch = math.radians(cfg.pitch_deg)
             den = math.cos(pitch) * (rows - cy) / focal_px - math.sin(pitch)
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -153,11 +155,14 @@ class GroundScale:
             self._plane_key = key
         return self._plane
 
-    def update(self, depth_m: np.ndarray, focal_px: float) -> bool:
-        """Add the ratio of one stepped (H, W) depth image in metres; False (none added) if the band is unusable."""
+    def update(self, depth_m: np.ndarray, focal_px: float, principal_row: float | None = None) -> bool:
+        """Add the ratio of one stepped (H, W) depth image in metres; False (none added) if the band is unusable.
+
+        ``principal_row``: the camera's cy (px), unless the config sets one; None: the centre row.
+        """
         cfg = self.config
         band = max(1, round(cfg.band_fraction * depth_m.shape[0]))
-        plane = self._ground_rows(depth_m.shape[0], focal_px)[-band:]
+        plane = self._ground_rows(depth_m.shape[0], focal_px, principal_row)[-band:]
         pred = depth_m[-band:]
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.log(np.where(plane <= cfg.max_ground_m, plane, np.nan)[:, None] / pred)
@@ -170,7 +175,12 @@ class GroundScale:
         return True
 
     def apply(
-        self, log_depth: np.ndarray, depth_m: np.ndarray, encoding: DepthEncoding, focal_px: float | None
+        self,
+        log_depth: np.ndarray,
+        depth_m: np.ndarray,
+        encoding: DepthEncoding,
+        focal_px: float | None,
+        principal_row: float | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """(log depth, metres): scaled by :attr:`factor`, bounded by the plane and by the column above.
 
@@ -180,7 +190,7 @@ class GroundScale:
         if focal_px is None:
             return log_depth, depth_m
         depth = depth_m.astype(np.float32) * np.float32(self.factor)  # float32 throughout: this runs every window
-        plane = self._ground_rows(depth_m.shape[0], focal_px)
+        plane = self._ground_rows(depth_m.shape[0], focal_px, principal_row)
         bound = np.where(np.isfinite(plane), np.maximum(plane, encoding.min_depth), np.inf).astype(np.float32)
         np.minimum(depth, bound[:, None], out=depth)
         if self.config.monotone_columns:

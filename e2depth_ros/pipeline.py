@@ -18,7 +18,8 @@ settings, skips the network on windows in which the camera stands still and repe
 An optional :class:`~e2depth_ros.ground_scale.GroundScale` stage, built from ``ground``
 settings (the camera's mounting height), rescales every depth image to the flat ground's
 geometry and bounds it by the street's (nothing below the horizon beyond the road, depth not
-falling up a column); it needs the input focal length.
+falling up a column); it needs the input focal length, and takes the horizon row from the
+camera's cy where one is set (:meth:`set_principal_row`).
 
 Call-order contract: ``ingest`` (and ``ingest_batch``, ``flush``, ``request_reset``,
 ``drop``) from one thread; ``infer`` from one (possibly other) thread, on windows
@@ -192,6 +193,8 @@ class DepthPipeline:
         if ground is not None:
             log.info("%s", ground.describe())
         self._ground_warned = False
+        self._principal_row: tuple[float, int] | None = None  # (cy px, calibrated image height; 0 unknown)
+        self._row_warned = False
 
     # ---- ingest side ---------------------------------------------------------------------
 
@@ -261,6 +264,34 @@ class DepthPipeline:
         """
         with self._lock:
             self._camera_setup = self._camera_setup.with_input(focal_px, source)
+
+    def set_principal_row(self, cy: float | None, image_height: int = 0) -> None:
+        """The events' camera cy in px (a CameraInfo's ``k[5]``): the ground scale's horizon row.
+
+        None (default): the image's centre row.  ``image_height`` is the height the camera was
+        calibrated at (0 = unknown); a cy calibrated for another size than the events' is not used.
+        """
+        with self._lock:
+            self._principal_row = None if cy is None else (float(cy), int(image_height))
+
+    def _ground_row(self, height: int) -> float | None:
+        """The cy the ground scale uses for a ``height``-row image: the camera's, if it is for that size."""
+        with self._lock:
+            row = self._principal_row
+        if row is None:
+            return None
+        cy, calibrated = row
+        if calibrated and calibrated != height:
+            if not self._row_warned:
+                log.warning(
+                    "ground scale: the camera's cy = %g px is for %d-row images, the depth has %d: using its centre",
+                    cy,
+                    calibrated,
+                    height,
+                )
+                self._row_warned = True
+            return None
+        return cy
 
     def camera_description(self) -> dict:
         """``CameraSetup.describe`` for the last sensor size seen (diagnostics, replay JSON)."""
@@ -367,7 +398,10 @@ class DepthPipeline:
             if self._ground is not None:
                 self._update_ground(depth_m, setup)
         if self._ground is not None:
-            log_depth, depth_m = self._ground.apply(log_depth, depth_m, self._estimator.encoding, setup.input_focal_px)
+            row = self._ground_row(depth_m.shape[0])
+            log_depth, depth_m = self._ground.apply(
+                log_depth, depth_m, self._estimator.encoding, setup.input_focal_px, row
+            )
         extras: dict = {
             "window_index": window.index,
             "t_start_ns": window.t_start_ns,
@@ -402,7 +436,7 @@ class DepthPipeline:
                 self._ground_warned = True
             skipped = True
         else:
-            skipped = not self._ground.update(depth_m, focal)
+            skipped = not self._ground.update(depth_m, focal, self._ground_row(depth_m.shape[0]))
         if skipped:
             with self._lock:
                 self._counters.ground_skipped += 1

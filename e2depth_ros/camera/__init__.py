@@ -16,6 +16,7 @@ from e2depth_ros.camera.intrinsics import (
     CameraSetup,
     ModelCamera,
     focal_from_camera_matrix,
+    principal_row_from_camera_matrix,
 )
 from e2depth_ros.camera.resample import resample_nan_aware
 
@@ -27,6 +28,7 @@ __all__ = [
     "CanonicalCamera",
     "ModelCamera",
     "focal_from_camera_matrix",
+    "principal_row_from_camera_matrix",
     "resample_nan_aware",
     "voxel_builder",
 ]

@@ -10,7 +10,14 @@ from dataclasses import dataclass, replace
 from e2depth_ros.camera.canonical import CanonicalCamera
 from e2depth_ros.errors import ConfigError
 
-__all__ = ["CAMERA_MODES", "OFFICIAL_CAMERA", "CameraSetup", "ModelCamera", "focal_from_camera_matrix"]
+__all__ = [
+    "CAMERA_MODES",
+    "OFFICIAL_CAMERA",
+    "CameraSetup",
+    "ModelCamera",
+    "focal_from_camera_matrix",
+    "principal_row_from_camera_matrix",
+]
 
 log = logging.getLogger(__name__)
 
@@ -87,6 +94,26 @@ def focal_from_camera_matrix(k: Sequence[float]) -> float | None:
     if abs(fx - fy) > 0.05 * max(fx, fy):
         log.warning("fx = %.1f and fy = %.1f differ by more than 5 %%: using their mean", fx, fy)
     return 0.5 * (fx + fy)
+
+
+def principal_row_from_camera_matrix(k: Sequence[float], image_height: int = 0) -> float | None:
+    """``cy`` in px (pixel centres at integer rows, as ``K`` has it) from a row-major 3x3 ``K``.
+
+    None for an all-zero (uncalibrated) matrix; ConfigError for a malformed ``K`` or a ``cy`` outside
+    the calibrated image (``image_height`` rows; 0 = not checked): the ground scale's horizon hangs on it.
+    """
+    values = [float(v) for v in k]
+    if len(values) != 9:
+        msg = f"camera matrix must have 9 values, got {len(values)}"
+        raise ConfigError(msg)
+    if not any(values):
+        return None
+    cy = values[5]
+    if not (math.isfinite(cy) and cy >= 0 and (image_height <= 0 or cy <= image_height)):
+        rows = f" for an image of {image_height} rows" if image_height > 0 else ""
+        msg = f"camera matrix has an invalid cy = {cy}{rows}"
+        raise ConfigError(msg)
+    return cy
 
 
 @dataclass(frozen=True)

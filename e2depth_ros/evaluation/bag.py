@@ -12,14 +12,17 @@ deserialised here.  Every failure of the bag library becomes a one-line
 
 from __future__ import annotations
 
+import heapq
 import logging
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
-from e2depth_ros.errors import BagError
+from e2depth_ros.camera import focal_from_camera_matrix, principal_row_from_camera_matrix
+from e2depth_ros.errors import BagError, ConfigError
 
 __all__ = [
     "DEFAULT_CAMERA_INFO_TOPIC",
@@ -32,6 +35,8 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+
+T = TypeVar("T")
 
 DEFAULT_EVENTS_TOPIC = "/davis/left/events"
 DEFAULT_DEPTH_TOPIC = "/davis/left/depth_image_raw"
@@ -93,7 +98,9 @@ class GroundTruthBag:
 
     Use as a context manager; :meth:`stream` yields :class:`EventMessage` and
     :class:`DepthImage` items in bag (recording) order, :meth:`depth_stamps` reads
-    only the depth topic.
+    only the depth topic.  ``gt_path``: a second bag that holds the depth topic, as MVSEC
+    records it (``*_data`` with the events and the camera_info, ``*_gt`` with the depth); the
+    two are merged in recording order.
     """
 
     def __init__(
@@ -102,22 +109,17 @@ class GroundTruthBag:
         *,
         events_topic: str = DEFAULT_EVENTS_TOPIC,
         depth_topic: str | None = DEFAULT_DEPTH_TOPIC,
+        gt_path: str | Path | None = None,
     ) -> None:
-        from rosbags.typesys import Stores, get_typestore
-
-        from e2depth_ros.evaluation.bag_recovery import open_reader
-
         self.path = Path(path)
+        self.gt_path = Path(gt_path) if gt_path is not None else None
         self.events_topic = events_topic
         self.depth_topic = depth_topic
+        self._readers: list = []
         self._open = False
-        if not self.path.exists():
-            msg = f"bag {str(self.path)!r} does not exist"
-            raise BagError(msg)
-        self._reader = open_reader(self.path, default_typestore=get_typestore(Stores.ROS2_HUMBLE))
-        self._open = True
-        topics = {c.topic: c.msgtype for c in self._reader.connections}
-        self._events = self._connections(events_topic, topics)
+        self._reader = self._open_reader(self.path)
+        self._gt_reader = self._open_reader(self.gt_path) if self.gt_path is not None else self._reader
+        self._events = self._connections(self._reader, self.path, events_topic)
         msgtype = self._events[0].msgtype
         table = _EVENT_TYPES_ROS2 if self._reader.is2 else _EVENT_TYPES_ROS1
         if msgtype not in table:
@@ -125,18 +127,41 @@ class GroundTruthBag:
             msg = f"events topic {events_topic!r} in {str(self.path)!r} has unsupported type {msgtype!r}"
             raise BagError(msg)
         self.events_type = table[msgtype]
-        self._depth = self._connections(depth_topic, topics) if depth_topic else []
+        depth_bag = self.gt_path or self.path
+        self._depth = self._connections(self._gt_reader, depth_bag, depth_topic) if depth_topic else []
         if self._depth and self._depth[0].msgtype != _IMAGE_TYPE:
             self.close()
             got = self._depth[0].msgtype
-            msg = f"depth topic {depth_topic!r} in {str(self.path)!r} has type {got!r}, not {_IMAGE_TYPE}"
+            msg = f"depth topic {depth_topic!r} in {str(depth_bag)!r} has type {got!r}, not {_IMAGE_TYPE}"
             raise BagError(msg)
 
-    def _connections(self, topic: str, topics: dict[str, str]) -> list:
-        conns = [c for c in self._reader.connections if c.topic == topic]
-        if not conns:
+    def _open_reader(self, path: Path):
+        from rosbags.typesys import Stores, get_typestore
+
+        from e2depth_ros.evaluation.bag_recovery import open_reader
+
+        if not path.exists():
             self.close()
-            msg = f"bag {str(self.path)!r} has no topic {topic!r}; topics: {sorted(topics)}"
+            msg = f"bag {str(path)!r} does not exist"
+            raise BagError(msg)
+        try:
+            reader = open_reader(path, default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+        except BagError:
+            self.close()
+            raise
+        self._readers.append(reader)
+        self._open = True
+        return reader
+
+    def _connections(self, reader, path: Path, topic: str) -> list:
+        conns = [c for c in reader.connections if c.topic == topic]
+        if not conns:
+            topics = sorted({c.topic for c in reader.connections})
+            self.close()
+            hint = ""
+            if reader is self._reader and topic == self.depth_topic and self.gt_path is None:
+                hint = " (MVSEC records depth in a separate *_gt bag: e2depth replay DATA_BAG --gt-bag GT_BAG)"
+            msg = f"bag {str(path)!r} has no topic {topic!r}; topics: {topics}{hint}"
             raise BagError(msg)
         return conns
 
@@ -149,7 +174,8 @@ class GroundTruthBag:
     def close(self) -> None:
         if self._open:
             self._open = False
-            self._reader.close()
+            for reader in self._readers:
+                reader.close()
 
     @property
     def message_counts(self) -> dict[str, int]:
@@ -158,29 +184,37 @@ class GroundTruthBag:
 
     def _depth_image(self, raw: bytes) -> DepthImage:
         try:
-            msg = self._reader.deserialize(raw, _IMAGE_TYPE)
+            msg = self._gt_reader.deserialize(raw, _IMAGE_TYPE)
         except Exception as err:
-            text = f"cannot deserialise a depth image in {str(self.path)!r}: {err}"
+            text = f"cannot deserialise a depth image in {str(self.gt_path or self.path)!r}: {err}"
             raise BagError(text) from err
         stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
         depth = image_to_depth_m(msg.encoding, msg.height, msg.width, msg.step, bool(msg.is_bigendian), msg.data)
         return DepthImage(stamp, depth)
 
-    def _messages(self, connections: list) -> Iterator[tuple[object, int, bytes]]:
+    def _messages(self, connections: list, reader=None) -> Iterator[tuple[object, int, bytes]]:
         if not connections:  # rosbags reads an empty connection list as "every message"
             return
+        reader = reader or self._reader
         try:
-            yield from self._reader.messages(connections=connections)
+            yield from reader.messages(connections=connections)
         except BagError:
             raise
         except Exception as err:
-            msg = f"bag {str(self.path)!r} is corrupted or truncated: {type(err).__name__}: {err}"
+            path = self.gt_path if reader is not self._reader else self.path
+            msg = f"bag {str(path)!r} is corrupted or truncated: {type(err).__name__}: {err}"
             raise BagError(msg) from err
 
     def stream(self) -> Iterator[EventMessage | DepthImage]:
-        """Event messages (raw) and depth images, interleaved in bag order."""
+        """Event messages (raw) and depth images, interleaved in recording order (across both bags)."""
+        if self._gt_reader is self._reader:
+            items = self._messages(self._events + self._depth)
+        else:
+            items = heapq.merge(
+                self._messages(self._events), self._messages(self._depth, self._gt_reader), key=lambda m: m[1]
+            )
         depth_ids = {id(c) for c in self._depth}
-        for conn, bag_time, raw in self._messages(self._events + self._depth):
+        for conn, bag_time, raw in items:
             if id(conn) in depth_ids:
                 yield self._depth_image(raw)
             else:
@@ -188,33 +222,45 @@ class GroundTruthBag:
 
     def depth_frames(self) -> Iterator[DepthImage]:
         """Only the depth images, in bag order."""
-        for _, _, raw in self._messages(self._depth):
+        for _, _, raw in self._messages(self._depth, self._gt_reader):
             yield self._depth_image(raw)
 
-    def camera_focal_px(self, topic: str = DEFAULT_CAMERA_INFO_TOPIC) -> float | None:
-        """Focal length (px) of the first ``sensor_msgs/CameraInfo`` on ``topic``; None if the bag has none.
+    def camera_calibration(self, topic: str = DEFAULT_CAMERA_INFO_TOPIC) -> tuple[np.ndarray, int] | None:
+        """``K`` (9,) and image height of the first ``sensor_msgs/CameraInfo`` on ``topic``; None if no bag has one.
 
-        MVSEC bags carry ``/davis/left/camera_info`` next to the events; an all-zero ``K``
-        (uncalibrated) also gives None.
+        MVSEC bags carry ``/davis/left/camera_info`` next to the events (the ground-truth bag is searched second).
         """
-        from e2depth_ros.camera import focal_from_camera_matrix
-        from e2depth_ros.errors import ConfigError
-
-        conns = [c for c in self._reader.connections if c.topic == topic and c.msgtype in _CAMERA_INFO_TYPES]
-        if not conns:
-            return None
-        for conn, _, raw in self._messages(conns[:1]):
-            try:
-                info = self._reader.deserialize(raw, conn.msgtype)
-                k = info.k if hasattr(info, "k") else info.K
-                return focal_from_camera_matrix(np.asarray(k, dtype=np.float64).ravel())
-            except (ConfigError, AttributeError) as err:
-                msg = f"bag {str(self.path)!r}: unusable camera_info on {topic!r}: {err}"
-                raise BagError(msg) from err
-            except Exception as err:
-                msg = f"cannot deserialise a camera_info in {str(self.path)!r}: {err}"
-                raise BagError(msg) from err
+        for reader in dict.fromkeys((self._reader, self._gt_reader)):
+            conns = [c for c in reader.connections if c.topic == topic and c.msgtype in _CAMERA_INFO_TYPES]
+            for conn, _, raw in self._messages(conns[:1], reader):
+                try:
+                    info = reader.deserialize(raw, conn.msgtype)
+                    k = info.k if hasattr(info, "k") else info.K
+                    return np.asarray(k, dtype=np.float64).ravel(), int(info.height)
+                except Exception as err:
+                    path = self.path if reader is self._reader else self.gt_path
+                    msg = f"cannot deserialise a camera_info in {str(path)!r}: {err}"
+                    raise BagError(msg) from err
         return None
+
+    def camera_focal_px(self, topic: str = DEFAULT_CAMERA_INFO_TOPIC) -> float | None:
+        """Focal length (px) of the first camera_info on ``topic``; None without one or for an all-zero ``K``."""
+        return self._from_calibration(topic, lambda k, _height: focal_from_camera_matrix(k))
+
+    def camera_principal_row(self, topic: str = DEFAULT_CAMERA_INFO_TOPIC) -> tuple[float, int] | None:
+        """``(cy, image height)`` of the first camera_info on ``topic`` (the ground scale's horizon); None without."""
+        calibration = self._from_calibration(topic, lambda k, rows: (principal_row_from_camera_matrix(k, rows), rows))
+        return calibration if calibration is not None and calibration[0] is not None else None
+
+    def _from_calibration(self, topic: str, read: Callable[[np.ndarray, int], T]) -> T | None:
+        calibration = self.camera_calibration(topic)
+        if calibration is None:
+            return None
+        try:
+            return read(*calibration)
+        except ConfigError as err:
+            msg = f"bag {str(self.path)!r}: unusable camera_info on {topic!r}: {err}"
+            raise BagError(msg) from err
 
     def focal_source(self, topic: str = DEFAULT_CAMERA_INFO_TOPIC) -> str:
         """Where :meth:`camera_focal_px` reads the focal length, for log lines and JSON."""

@@ -75,6 +75,13 @@ class ShardGroundTruth:
         fx = self._seq.meta.get("fx")
         return float(fx) if isinstance(fx, int | float) and fx > 0 else None
 
+    def camera_principal_row(self, topic: str = "") -> tuple[float, int] | None:
+        """The simulator's ``(cy, height)`` from meta.json; ``topic`` is ignored."""
+        cy, height = self._seq.meta.get("cy"), self._seq.meta.get("height")
+        if isinstance(cy, int | float) and isinstance(height, int) and 0 <= cy <= height:
+            return float(cy), height
+        return None
+
     def focal_source(self, topic: str = "") -> str:
         return f"shard {self.path / 'meta.json'}"
 
@@ -95,8 +102,13 @@ class ShardGroundTruth:
             yield EventChunk(events.slice(lo, len(events)))
 
 
-def open_ground_truth(path: str | Path, *, events_topic: str, depth_topic: str) -> GroundTruthBag | ShardGroundTruth:
-    """A shard directory or a bag, whichever ``path`` is (the topics apply to bags)."""
+def open_ground_truth(
+    path: str | Path, *, events_topic: str, depth_topic: str, gt_path: str | Path | None = None
+) -> GroundTruthBag | ShardGroundTruth:
+    """A shard directory or a bag, whichever ``path`` is (the topics and a separate ``gt_path`` apply to bags)."""
     if is_shard(path):
+        if gt_path is not None:
+            msg = f"{str(path)!r} is a simulator shard, which holds its own ground truth: no separate ground-truth bag"
+            raise BagError(msg)
         return ShardGroundTruth(path)
-    return GroundTruthBag(path, events_topic=events_topic, depth_topic=depth_topic)
+    return GroundTruthBag(path, events_topic=events_topic, depth_topic=depth_topic, gt_path=gt_path)

@@ -38,7 +38,7 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from e2depth_ros.camera import CameraSetup, focal_from_camera_matrix
+from e2depth_ros.camera import CameraSetup, focal_from_camera_matrix, principal_row_from_camera_matrix
 from e2depth_ros.errors import ConfigError, DecodeError, E2DepthError
 from e2depth_ros.node.camera_info import camera_info_for, load_camera_info
 from e2depth_ros.node.image_conversion import colorize_log_depth, depth_image, header, mask_invalid, rgb_image
@@ -159,6 +159,8 @@ class DepthCore:
         """Validate, load, warm up, then create the outputs; on any error nothing is kept (E2DepthError)."""
         cfg = read_config(self)
         info = load_camera_info(cfg.camera_info_file) if cfg.camera_info_file else None
+        if info is not None and cfg.ground is not None:
+            principal_row_from_camera_matrix(info.k, info.height)  # a bad cy fails here, not at every window
         if cfg.events_type != "auto":
             message_class(cfg.events_type)  # fail now when the interface package is missing
         estimator, identity = load_model(cfg, self.get_logger())
@@ -277,6 +279,7 @@ class DepthCore:
                 ground=cfg.ground,
             )
             self._events_type = type_name
+            self._pass_principal_row("camera_info")
         qos = events_qos(cfg.reliability, cfg.qos_depth)
         callbacks = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos)
         self._events_sub = self.create_subscription(
@@ -347,6 +350,7 @@ class DepthCore:
 
     def _on_camera_info(self: Node, msg: CameraInfo) -> None:
         self._camera_info = msg
+        self._pass_principal_row(f"camera_info {self._cfg.camera_info_topic}")
         if self._cfg.focal_px:
             return  # the parameter wins over the topic
         try:
@@ -360,6 +364,18 @@ class DepthCore:
         self.get_logger().info(setup.status())
         if self._pipeline is not None:
             self._pipeline.set_input_focal(setup.input_focal_px, setup.input_source)
+
+    def _pass_principal_row(self: Node, source: str) -> None:
+        """The CameraInfo's cy to the pipeline (the ground scale's horizon row); a malformed one is ignored, logged."""
+        info = self._camera_info
+        if self._pipeline is None or info is None or self._cfg.ground is None:
+            return
+        try:
+            cy = principal_row_from_camera_matrix(info.k, info.height)
+        except ConfigError as err:
+            self.get_logger().warning(f"ground scale: ignoring the cy of {source}: {err}", throttle_duration_sec=10.0)
+            return
+        self._pipeline.set_principal_row(cy, info.height)
 
     def _after_set_parameters(self: Node, params: list[Parameter]) -> None:
         """Apply accepted changes (rclpy has checked type and read-only before)."""

@@ -31,6 +31,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "bag", type=Path, help="rosbag2 directory, .mcap/.db3 file, ROS 1 .bag, or a simulator shard directory"
     )
+    p.add_argument(
+        "--gt-bag",
+        type=Path,
+        help="a second bag holding the depth topic, where the recording keeps it apart (MVSEC: *_gt next to *_data)",
+    )
     p.add_argument("--checkpoint", type=Path, help="our or an official checkpoint (default: the shipped model)")
     p.add_argument("--events-topic", default=DEFAULT_EVENTS_TOPIC)
     p.add_argument("--depth-topic", default=DEFAULT_DEPTH_TOPIC)
@@ -65,7 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
 def report(result: ReplayResult) -> str:
     """Human-readable summary: counts and the metric table."""
     head = (
-        f"bag {result.bag} ({result.events_type}, sync {result.sync}): {result.messages} messages, "
+        f"bag {result.bag}{f' with ground truth from {result.gt_bag}' if result.gt_bag else ''} "
+        f"({result.events_type}, sync {result.sync}): {result.messages} messages, "
         f"{result.events} events, {result.predictions} predictions, "
         f"{result.frames_scored}/{result.gt_frames} ground-truth frames scored "
         f"(unmatched GT {result.unmatched_gt}, max |offset| {result.max_abs_offset_ms:.3f} ms, "
@@ -111,6 +117,7 @@ def main(argv: list[str] | None = None) -> int:
             splat=args.splat,
             standstill_hold=hold_config(args),
             ground=ground_config(args),
+            gt_bag=str(args.gt_bag) if args.gt_bag else None,
         )
         pictures = None
         if args.video or args.frames:

@@ -66,7 +66,8 @@ class ReplayConfig:
     (0 = the checkpoint's) and ``splat`` configure the canonical-camera stage;
     ``standstill_hold`` the :mod:`~e2depth_ros.standstill_hold` stage (default on, as in the
     node; None steps the network on every window); ``ground`` the :mod:`~e2depth_ros.ground_scale`
-    stage (default off, as in the node: it needs the camera's height).
+    stage (default off, as in the node: it needs the camera's height).  ``gt_bag``: a second bag
+    with the depth topic, where the recording keeps it apart (MVSEC's ``*_gt`` next to ``*_data``).
     """
 
     events_topic: str = DEFAULT_EVENTS_TOPIC
@@ -85,6 +86,7 @@ class ReplayConfig:
     splat: str = "area"
     standstill_hold: HoldConfig | None = field(default_factory=HoldConfig)
     ground: GroundScaleConfig | None = None
+    gt_bag: str | None = None
 
     def __post_init__(self) -> None:
         if self.canonical_camera not in CAMERA_MODES:
@@ -117,6 +119,7 @@ class ReplayResult:
     bag: str
     sync: str
     events_type: str
+    gt_bag: str | None = None
     messages: int = 0
     events: int = 0
     gt_frames: int = 0
@@ -222,8 +225,9 @@ def replay_bag(
     window_events = _WindowEvents(matcher.retain_ns) if on_frame is not None else None
     scorer = _Scorer(max_depth, cfg.crop_ymax, cfg.keep_predictions, cfg.max_frames, on_frame, window_events)
     window_ns = round(cfg.window_ms * 1e6)
-    with open_ground_truth(path, events_topic=cfg.events_topic, depth_topic=cfg.depth_topic) as bag:
-        result = ReplayResult(str(path), cfg.sync, bag.events_type or SHARD_EVENTS)
+    source = open_ground_truth(path, events_topic=cfg.events_topic, depth_topic=cfg.depth_topic, gt_path=cfg.gt_bag)
+    with source as bag:
+        result = ReplayResult(str(path), cfg.sync, bag.events_type or SHARD_EVENTS, gt_bag=cfg.gt_bag)
         frame_sync = cfg.sync == "frames"
         camera = CameraSetup.resolve(
             mode=cfg.canonical_camera,
@@ -245,6 +249,9 @@ def replay_bag(
             hold=cfg.standstill_hold,
             ground=cfg.ground,
         )
+        principal = bag.camera_principal_row(cfg.camera_info_topic) if cfg.ground is not None else None
+        if principal is not None:
+            pipeline.set_principal_row(*principal)
 
         def windows_of(item: EventMessage | EventChunk) -> list:
             if isinstance(item, EventChunk):
@@ -289,7 +296,8 @@ def replay_bag(
     result.predictions_kept = scorer.kept
     result.camera = pipeline.camera_description()
     result.standstill_hold = asdict(cfg.standstill_hold) if cfg.standstill_hold is not None else None
-    result.ground_scale = asdict(cfg.ground) if cfg.ground is not None else None
+    if cfg.ground is not None:  # with the horizon row the camera gave (None: the image's centre row)
+        result.ground_scale = asdict(cfg.ground) | {"camera_principal_row": principal[0] if principal else None}
     result.wall_s = time.perf_counter() - t0
     log.info(
         "replayed %s: %d predictions, %d/%d ground-truth frames scored in %.1f s",

@@ -59,9 +59,9 @@ def split_by_time(batch: EventBatch, t0_ns: int, period_ns: int) -> list[EventBa
     return [batch.slice(int(a), int(b)) for a, b in itertools.pairwise(bounds.tolist()) if b > a]
 
 
-def write_calibration(path, width: int, height: int):
-    """A camera_calibration YAML with f = 0.65 width, the principal point at the centre, no distortion."""
-    f, cx, cy = round(0.65 * width, 1), width / 2, height / 2
+def write_calibration(path, width: int, height: int, cy: float | None = None):
+    """A camera_calibration YAML with f = 0.65 width, the principal point at the centre (or row ``cy``), undistorted."""
+    f, cx, cy = round(0.65 * width, 1), width / 2, height / 2 if cy is None else cy
     path.write_text(
         f"image_width: {width}\nimage_height: {height}\ncamera_name: test\n"
         f"camera_matrix: {{rows: 3, cols: 3, data: [{f}, 0, {cx}, 0, {f}, {cy}, 0, 0, 1]}}\n"

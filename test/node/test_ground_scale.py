@@ -7,11 +7,12 @@ does not fall going up a column (unless ``monotone_columns`` is off).
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
 
-from e2depth_ros.camera import CameraSetup
+from e2depth_ros.camera import CameraSetup, principal_row_from_camera_matrix
 from e2depth_ros.depth_encoding import DepthEncoding
 from e2depth_ros.errors import ConfigError
 from e2depth_ros.ground_scale import GroundScale, GroundScaleConfig
@@ -22,11 +23,14 @@ H, W, F = 120, 160, 110.0
 MS, T0 = 1_000_000, 1_000_000_000
 
 
-def _ground(height_m: float, pitch_deg: float = 0.0, far_m: float = 30.0) -> np.ndarray:
-    """(H, W) depth of a flat ground seen from ``height_m``, the rows above it a wall at ``far_m``."""
-    rows = np.arange(H) + 0.5
+def _ground(height_m: float, pitch_deg: float = 0.0, far_m: float = 30.0, cy: float = (H - 1) / 2) -> np.ndarray:
+    """(H, W) depth of a flat ground seen from ``height_m``, the rows above it a wall at ``far_m``.
+
+    ``cy``: the principal row, pixel centres at integer rows (a CameraInfo's convention).
+    """
+    rows = np.arange(H, dtype=np.float64)
     pitch = math.radians(pitch_deg)
-    den = math.cos(pitch) * (rows - H / 2) / F - math.sin(pitch)
+    den = math.cos(pitch) * (rows - cy) / F - math.sin(pitch)
     with np.errstate(divide="ignore"):
         z = np.where(den > 0, height_m / np.maximum(den, 1e-9), far_m)
     return np.broadcast_to(np.minimum(z, far_m)[:, None], (H, W)).astype(np.float32)
@@ -101,6 +105,43 @@ def test_the_node_and_cli_settings_map_to_the_stage() -> None:
     assert "monotone" not in plain.describe()
     street = GroundScaleConfig.for_mounting(1.4, 0.0)
     assert "camera 1.4 m above the ground" in street.describe() and "monotone up columns (< 20 m)" in street.describe()
+
+
+def test_the_horizon_hangs_on_the_cameras_principal_row() -> None:
+    """A camera whose cy is 25 rows above the centre: with its cy the scale is exact, without it off."""
+    cy = (H - 1) / 2 - 25
+    predicted = _ground(1.6, cy=cy)
+    calibrated = GroundScale(GroundScaleConfig(camera_height_m=2.3))
+    assert calibrated.update(predicted, F, cy)
+    assert calibrated.factor == pytest.approx(2.3 / 1.6, rel=1e-4)
+    enc = DepthEncoding()
+    _, depth = calibrated.apply(enc.to_log(predicted).astype(np.float32), predicted, enc, F, cy)
+    np.testing.assert_allclose(depth, predicted * 2.3 / 1.6, rtol=1e-4)  # the road is the camera's plane
+    centred = GroundScale(GroundScaleConfig(camera_height_m=2.3))
+    centred.update(predicted, F)
+    assert abs(centred.factor / (2.3 / 1.6) - 1) > 0.1  # a horizon 25 rows off misreads the ground band
+    explicit = GroundScale(GroundScaleConfig(camera_height_m=2.3, principal_row=cy))
+    explicit.update(predicted, F, (H - 1) / 2)  # the setting wins over what the camera says
+    assert explicit.factor == pytest.approx(calibrated.factor)
+
+
+@pytest.mark.parametrize(
+    ("k", "height", "expected"),
+    [
+        ([200.0, 0, 173.0, 0, 201.0, 128.4, 0, 0, 1], 260, 128.4),
+        ([200.0, 0, 173.0, 0, 201.0, 128.4, 0, 0, 1], 0, 128.4),  # size unknown: not checked
+        ([0.0] * 9, 260, None),  # uncalibrated
+        ([200.0, 0, 173.0, 0, 201.0, 300.0, 0, 0, 1], 260, "cy = 300.0 for an image of 260 rows"),
+        ([200.0, 0, 173.0, 0, 201.0, float("nan"), 0, 0, 1], 260, "invalid cy"),
+        ([200.0, 0, 173.0], 260, "9 values"),
+    ],
+)
+def test_the_principal_row_of_a_camera_matrix(k: list, height: int, expected) -> None:
+    if isinstance(expected, str):
+        with pytest.raises(ConfigError, match=re.escape(expected)):
+            principal_row_from_camera_matrix(k, height)
+    else:
+        assert principal_row_from_camera_matrix(k, height) == expected
 
 
 def test_without_a_focal_length_the_depth_comes_back_as_given() -> None:
@@ -184,3 +225,32 @@ def test_the_pipeline_publishes_the_rescaled_depth_and_counts_what_it_cannot_sca
     np.testing.assert_array_equal(frames[-1].depth_m, plain[-1].depth_m)
     assert blind.counters().ground_skipped == 6
     assert sum("ground scale: no input focal length" in r.message for r in caplog.records) == 1
+
+
+def test_the_pipeline_takes_the_cameras_principal_row_only_for_its_image_size(tiny_checkpoint, scene, caplog):
+    model = load_checkpoint(tiny_checkpoint).model
+    events = [scene.moving_bar(T0, 300 * MS), scene.moving_bar(T0 + 300 * MS, 10 * MS)]
+    ground = GroundScaleConfig(camera_height_m=2.0, history=1, max_factor=100.0)  # the tiny model is far off
+    camera = CameraSetup(input_focal_px=50.0, input_source="test")
+
+    def run(*principal) -> tuple[DepthPipeline, list]:
+        pipeline = DepthPipeline(DepthEstimator(model), camera=camera, ground=ground)
+        if principal:
+            pipeline.set_principal_row(*principal)
+        return pipeline, _frames(pipeline, events)
+
+    plain = _frames(DepthPipeline(DepthEstimator(model), camera=camera), events)
+    _, centred = run()
+    height = plain[0].depth_m.shape[0]
+    cy = height / 2 - 6.0
+    _, calibrated = run(cy, height)
+    for a, b, c in zip(plain, centred, calibrated, strict=True):
+        probe = GroundScale(ground)  # history 1: this window's band against the camera's plane
+        assert probe.update(a.depth_m, 50.0, cy)
+        assert c.extras["ground_scale"] == pytest.approx(probe.factor, rel=1e-5)
+        assert c.extras["ground_scale"] != pytest.approx(b.extras["ground_scale"], rel=1e-3)
+    # a calibration for another image size is not used: the centre row, with one warning
+    _, other = run(cy, height * 2)
+    for a, b in zip(centred, other, strict=True):
+        np.testing.assert_array_equal(a.depth_m, b.depth_m)
+    assert sum(f"is for {height * 2}-row images" in r.message for r in caplog.records) == 1

@@ -135,3 +135,51 @@ def test_the_camera_height_rescales_the_depth_and_is_reported(make_node, tiny_ch
     assert plain_columns["ground_scale"] == pytest.approx(scaled["ground_scale"], rel=1e-6)  # priors leave the scale
     blind = run()  # no focal_px and no camera_info: the ground plane is unknown
     assert blind["ground_skipped"] == blind["windows_inferred"] == 5 and blind["ground_scale"] == 1.0
+
+
+def test_the_ground_scale_takes_its_horizon_from_the_camera_calibration(
+    make_node, tiny_checkpoint, scene, tmp_path, write_calibration
+):
+    """The calibration's cy sets the ground plane's horizon; a cy outside the image is refused at configure."""
+    import time
+
+    from e2depth_ros.errors import ConfigError
+    from msg_adapters import encode_event_array
+
+    def run(*params: str) -> float:
+        node, _ = make_node(
+            f"checkpoint:={tiny_checkpoint}", "events_type:=dvs_msgs/msg/EventArray", "max_backlog_windows:=1000",
+            "ground_camera_height_m:=6.0", "focal_px:=50.0", *params,
+        )  # fmt: skip
+        batch = scene.moving_bar(1_000_000_000, 300 * scene.ms)
+        for part in scene.split(batch, int(batch.t[0]), 10 * scene.ms):
+            node._on_events(encode_event_array(part))
+        deadline = time.monotonic() + 60.0
+        while node.stats().get("windows_inferred", 0) < 5 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        stats = node.stats()
+        assert stats["windows_inferred"] == 5 and stats["ground_skipped"] == 0
+        return stats["ground_scale"]
+
+    w, h = scene.width, scene.height
+    centred = run(f"camera_info_file:={write_calibration(tmp_path / 'centre.yaml', w, h, (h - 1) / 2)}")
+    assert run() == pytest.approx(centred, rel=1e-6)  # no calibration: the centre row, the same plane
+    shifted = run(f"camera_info_file:={write_calibration(tmp_path / 'high.yaml', w, h, (h - 1) / 2 - 6)}")
+    assert 1 / 2.5 < shifted < 2.5 and shifted != pytest.approx(centred, rel=1e-3)  # not clamped: the plane moved
+    from sensor_msgs.msg import CameraInfo
+
+    node, _ = make_node(
+        f"checkpoint:={tiny_checkpoint}", "events_type:=dvs_msgs/msg/EventArray", "ground_camera_height_m:=6.0",
+        "camera_info_topic:=camera_info_in",
+    )  # fmt: skip
+    info = CameraInfo(width=w, height=h, k=[50.0, 0.0, w / 2, 0.0, 50.0, 3.0 * h, 0.0, 0.0, 1.0])
+    node._on_camera_info(info)  # a driver's broken calibration: logged and ignored, the node goes on
+    assert node._pipeline._principal_row is None and node._camera_setup.input_focal_px == 50.0
+    info.k[5] = (h - 1) / 2 - 6
+    node._on_camera_info(info)
+    assert node._pipeline._principal_row == ((h - 1) / 2 - 6, h)
+    with pytest.raises(ConfigError, match="invalid cy"):
+        make_node(
+            f"checkpoint:={tiny_checkpoint}", "ground_camera_height_m:=6.0",
+            f"camera_info_file:={write_calibration(tmp_path / 'bad.yaml', w, h, 3 * h)}",
+        )  # fmt: skip

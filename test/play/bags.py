@@ -36,8 +36,12 @@ def write_scene_bag(
     height: int = 48,
     frame_period_ns: int = 50_000_000,
     seed: int = 0,
+    cy: float | None = None,
 ) -> Path:
-    """A rosbag2 mcap directory; depth frames at ``T0 + k * frame_period_ns`` for k >= 1."""
+    """A rosbag2 mcap directory; depth frames at ``T0 + k * frame_period_ns`` for k >= 1.
+
+    Its camera_info has f = 0.65 width and the principal point at the centre (row ``cy`` if given).
+    """
     from e2depth_ros.sim.bag_writer import write_bag
 
     rng = np.random.default_rng(seed + 1)
@@ -46,7 +50,8 @@ def write_scene_bag(
     yy, xx = np.mgrid[0:height, 0:width]
     depth = np.stack([(4.0 + 20.0 * xx / width + 0.5 * k + 0.1 * yy).astype(np.float32) for k in range(stamps.size)])
     depth[:, : height // 8] = np.nan  # invalid rows, as a sky
-    meta = {"fx": 0.65 * width, "fy": 0.65 * width, "cx": width / 2, "cy": height / 2, "width": width, "height": height}
+    cy = height / 2 if cy is None else cy
+    meta = {"fx": 0.65 * width, "fy": 0.65 * width, "cx": width / 2, "cy": cy, "width": width, "height": height}
     return write_bag(path, events, depth, stamps, meta, rng)
 
 

@@ -61,8 +61,10 @@ def write_bag(
     items += [(s + 1_000_000, "d", image_cdr(store, s, d)) for s, d in depth]  # GT recorded 1 ms late
     items += [(s, "e", raw) for s, raw in extra_raw]
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        ev = writer.add_connection(ev_topic, "dvs_msgs/msg/EventArray", typestore=store)
-        dc = writer.add_connection(d_topic, "sensor_msgs/msg/Image", typestore=store)
+        # a topic without messages is left out, as in MVSEC's *_data and *_gt bags
+        has_events = len(items) > len(depth)
+        ev = writer.add_connection(ev_topic, "dvs_msgs/msg/EventArray", typestore=store) if has_events else None
+        dc = writer.add_connection(d_topic, "sensor_msgs/msg/Image", typestore=store) if depth else None
         for stamp, kind, raw in sorted(items, key=lambda i: i[0]):
             writer.write(ev if kind == "e" else dc, stamp, raw)
     return path
@@ -230,6 +232,36 @@ def test_replay_cli_writes_json_and_fails_cleanly(tiny_bag, tiny_checkpoint, tmp
     assert main([str(junk), "--checkpoint", str(tiny_checkpoint)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("e2depth replay: error:") and "junk.mcap" in err[-1]
+
+
+def test_mvsec_keeps_depth_in_a_second_bag_and_replay_reads_both(tiny_bag, tiny_checkpoint, tmp_path: Path, capsys):
+    """``*_data`` (events) + ``*_gt`` (depth): the same stream and scores as one bag holding both."""
+    import json
+
+    from e2depth_ros.replay.cli import main
+
+    path, batches, depth = tiny_bag
+    data, gt = write_bag(tmp_path / "seq_data", batches, []), write_bag(tmp_path / "seq_gt", [], depth)
+    with GroundTruthBag(data, gt_path=gt) as pair, GroundTruthBag(path) as single:
+        kinds = [type(i).__name__ for i in pair.stream()]
+        assert kinds == [type(i).__name__ for i in single.stream()]
+        assert np.array_equal(pair.depth_stamps(), single.depth_stamps())
+        assert pair.message_counts == single.message_counts
+    with pytest.raises(BagError, match=r"no topic '/davis/left/depth_image_raw'.*separate \*_gt bag"):
+        GroundTruthBag(data)
+    given_twice = r"seq_data' has no topic '/davis/left/depth_image_raw'; topics: \['/davis/left/events'\]$"
+    with pytest.raises(BagError, match=given_twice):
+        GroundTruthBag(data, gt_path=data)  # the data bag given twice: no depth in the "ground-truth" one
+    with pytest.raises(BagError, match=r"nope.*does not exist"):
+        GroundTruthBag(data, gt_path=tmp_path / "nope")
+    docs = []
+    for args in ([str(path)], [str(data), "--gt-bag", str(gt)]):
+        out = tmp_path / "r.json"
+        assert main([*args, "--checkpoint", str(tiny_checkpoint), "--output", str(out), "--threads", "1"]) == 0
+        docs.append(json.loads(out.read_text()))
+    assert "with ground truth from" in capsys.readouterr().out
+    assert docs[1]["gt_bag"] == str(gt) and docs[0]["gt_bag"] is None
+    assert docs[0]["metrics"] == docs[1]["metrics"] and docs[1]["frames_scored"] == 3
 
 
 def test_malformed_event_message_is_counted_and_skipped(tmp_path: Path, tiny_checkpoint) -> None:

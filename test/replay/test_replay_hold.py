@@ -100,6 +100,7 @@ def test_replay_rescales_to_the_camera_height_and_refuses_a_bad_one(shard: Path,
     assert plain["ground_scale"] is None
     assert ground["ground_scale"]["camera_height_m"] == 2.2 and ground["ground_scale"]["pitch_deg"] == -1.0
     assert ground["ground_scale"]["monotone_columns"] and not no_columns["ground_scale"]["monotone_columns"]
+    assert ground["ground_scale"]["camera_principal_row"] == H / 2  # the shard's meta.json cy
     top = slice(0, a.shape[1] // 4)  # above the horizon: no plane bound there, one scale
     ratio = c[-1][top] / a[-1][top]
     near = a[-1][top] < 40.0  # under the clip distance after scaling too
@@ -135,3 +136,31 @@ def test_evaluate_takes_each_sequences_recorded_height(shard: Path, tiny_checkpo
         assert "needs the camera height in its meta.json" in capsys.readouterr().err
     finally:
         meta_path.write_text(json.dumps({**meta, "camera_height_m": 2.2}))
+
+
+def test_replay_takes_the_horizon_row_from_the_bags_camera_info(tmp_path: Path, tiny_checkpoint: Path) -> None:
+    """A camera whose cy sits 8 rows above the centre: replay's ground plane follows the bag's camera_info."""
+    import sys
+
+    from e2depth_ros.evaluation.bag import GroundTruthBag
+    from e2depth_ros.ground_scale import GroundScaleConfig
+    from e2depth_ros.model import DepthEstimator, load_checkpoint
+    from e2depth_ros.replay.runner import ReplayConfig, replay_bag
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "play"))
+    from bags import write_scene_bag
+
+    ground = GroundScaleConfig(camera_height_m=6.0, history=1, max_factor=100.0)  # the tiny model is far off
+
+    def last_depth(cy: float) -> tuple[dict, np.ndarray]:
+        bag = write_scene_bag(tmp_path / f"cy{cy:g}", seconds=0.5, cy=cy)
+        with GroundTruthBag(bag) as reader:
+            assert reader.camera_principal_row() == (cy, 48)
+        est = DepthEstimator(load_checkpoint(tiny_checkpoint).model)
+        result = replay_bag(bag, est, ReplayConfig(ground=ground, keep_predictions=True))
+        return result.ground_scale, result.predictions_kept[-1].pred_m
+
+    centred, a = last_depth(23.5)  # (48 - 1) / 2: the centre row the stage assumes without one
+    high, b = last_depth(15.5)
+    assert centred["camera_principal_row"] == 23.5 and high["camera_principal_row"] == 15.5
+    assert not np.allclose(a, b, rtol=1e-3)  # another plane: another scale and bound
