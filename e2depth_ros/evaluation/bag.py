@@ -31,6 +31,7 @@ __all__ = [
     "DepthImage",
     "EventMessage",
     "GroundTruthBag",
+    "ground_truth_sibling",
     "image_to_depth_m",
 ]
 
@@ -93,6 +94,16 @@ def image_to_depth_m(
     return values
 
 
+def ground_truth_sibling(path: Path) -> Path | None:
+    """MVSEC's ground-truth bag beside a data bag: ``X_data.bag`` -> ``X_gt.bag`` (any suffix, or a
+    converted rosbag2 directory ``X_data/`` -> ``X_gt/``), if it exists; None otherwise."""
+    stem = path.name[: -len(path.suffix)] if path.suffix and path.is_file() else path.name
+    if not stem.endswith("_data"):
+        return None
+    sibling = path.with_name(stem[: -len("_data")] + "_gt" + (path.name[len(stem) :]))
+    return sibling if sibling.exists() else None
+
+
 class GroundTruthBag:
     """An open bag with an events topic and a depth topic.
 
@@ -100,7 +111,8 @@ class GroundTruthBag:
     :class:`DepthImage` items in bag (recording) order, :meth:`depth_stamps` reads
     only the depth topic.  ``gt_path``: a second bag that holds the depth topic, as MVSEC
     records it (``*_data`` with the events and the camera_info, ``*_gt`` with the depth); the
-    two are merged in recording order.
+    two are merged in recording order.  Without ``gt_path``, a bag named ``*_data`` that lacks the
+    depth topic takes it from the ``*_gt`` bag beside it (:func:`ground_truth_sibling`, logged).
     """
 
     def __init__(
@@ -118,6 +130,10 @@ class GroundTruthBag:
         self._readers: list = []
         self._open = False
         self._reader = self._open_reader(self.path)
+        if self.gt_path is None and depth_topic and all(c.topic != depth_topic for c in self._reader.connections):
+            self.gt_path = ground_truth_sibling(self.path)
+            if self.gt_path is not None:
+                log.info("%s has no %s: reading the depth from %s beside it", self.path, depth_topic, self.gt_path)
         self._gt_reader = self._open_reader(self.gt_path) if self.gt_path is not None else self._reader
         self._events = self._connections(self._reader, self.path, events_topic)
         msgtype = self._events[0].msgtype

@@ -247,8 +247,11 @@ def test_mvsec_keeps_depth_in_a_second_bag_and_replay_reads_both(tiny_bag, tiny_
         assert kinds == [type(i).__name__ for i in single.stream()]
         assert np.array_equal(pair.depth_stamps(), single.depth_stamps())
         assert pair.message_counts == single.message_counts
+    with GroundTruthBag(data) as beside:  # named *_data without depth: the *_gt bag beside it
+        assert beside.gt_path == gt and beside.message_counts == single.message_counts
+    lonely = write_bag(tmp_path / "elsewhere" / "lonely_data", batches, [])
     with pytest.raises(BagError, match=r"no topic '/davis/left/depth_image_raw'.*separate \*_gt bag"):
-        GroundTruthBag(data)
+        GroundTruthBag(lonely)
     given_twice = r"seq_data' has no topic '/davis/left/depth_image_raw'; topics: \['/davis/left/events'\]$"
     with pytest.raises(BagError, match=given_twice):
         GroundTruthBag(data, gt_path=data)  # the data bag given twice: no depth in the "ground-truth" one
@@ -262,6 +265,21 @@ def test_mvsec_keeps_depth_in_a_second_bag_and_replay_reads_both(tiny_bag, tiny_
     assert "with ground truth from" in capsys.readouterr().out
     assert docs[1]["gt_bag"] == str(gt) and docs[0]["gt_bag"] is None
     assert docs[0]["metrics"] == docs[1]["metrics"] and docs[1]["frames_scored"] == 3
+
+
+def test_the_ground_truth_bag_beside_a_data_bag(tmp_path: Path) -> None:
+    from e2depth_ros.evaluation.bag import ground_truth_sibling
+
+    for data, gt in (("day1_data.bag", "day1_gt.bag"), ("day1_data.mcap", "day1_gt.mcap")):
+        assert ground_truth_sibling(tmp_path / data) is None  # nothing beside it yet
+        (tmp_path / data).write_bytes(b"")
+        (tmp_path / gt).write_bytes(b"")
+        assert ground_truth_sibling(tmp_path / data) == tmp_path / gt
+    (tmp_path / "day2_data").mkdir()
+    (tmp_path / "day2_gt").mkdir()  # rosbags-convert output: directories
+    assert ground_truth_sibling(tmp_path / "day2_data") == tmp_path / "day2_gt"
+    (tmp_path / "day3.bag").write_bytes(b"")
+    assert ground_truth_sibling(tmp_path / "day3.bag") is None  # not named *_data
 
 
 def test_malformed_event_message_is_counted_and_skipped(tmp_path: Path, tiny_checkpoint) -> None:
