@@ -109,24 +109,30 @@ def test_a_stop_in_the_stream_is_held_and_counted(make_node, tiny_checkpoint, sc
     assert stats["ground_scale"] == 1.0 and stats["ground_skipped"] == 0  # off by default
 
 
-def test_the_camera_height_rescales_the_depth_and_is_reported(make_node, tiny_checkpoint, scene):
-    """With ``ground_camera_height_m`` and a focal length the node applies the ground scale; without one it says so."""
+def _stats_after_a_moving_bar(make_node, scene, *params: str) -> dict:
+    """A node with ``params`` fed 300 ms of a moving bar through its own callback: its stats after 5 windows."""
     import time
 
     from msg_adapters import encode_event_array
 
+    node, _ = make_node("events_type:=dvs_msgs/msg/EventArray", "max_backlog_windows:=1000", *params)
+    batch = scene.moving_bar(1_000_000_000, 300 * scene.ms)
+    for part in scene.split(batch, int(batch.t[0]), 10 * scene.ms):
+        node._on_events(encode_event_array(part))
+    deadline = time.monotonic() + 60.0
+    while node.stats().get("windows_inferred", 0) < 5 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return node.stats()
+
+
+def test_the_camera_height_rescales_the_depth_and_is_reported(make_node, tiny_checkpoint, scene):
+    """With ``ground_camera_height_m`` and a focal length the node applies the ground scale; without one it says so."""
+
     def run(*params: str) -> dict:
-        node, _ = make_node(
-            f"checkpoint:={tiny_checkpoint}", "events_type:=dvs_msgs/msg/EventArray", "max_backlog_windows:=1000",
-            "ground_camera_height_m:=2.0", "ground_camera_pitch_deg:=-2.0", *params,
+        return _stats_after_a_moving_bar(
+            make_node, scene, f"checkpoint:={tiny_checkpoint}", "ground_camera_height_m:=2.0",
+            "ground_camera_pitch_deg:=-2.0", *params,
         )  # fmt: skip
-        batch = scene.moving_bar(1_000_000_000, 300 * scene.ms)
-        for part in scene.split(batch, int(batch.t[0]), 10 * scene.ms):
-            node._on_events(encode_event_array(part))
-        deadline = time.monotonic() + 60.0
-        while node.stats().get("windows_inferred", 0) < 5 and time.monotonic() < deadline:
-            time.sleep(0.05)
-        return node.stats()
 
     scaled = run("focal_px:=50.0")
     assert scaled["windows_inferred"] == 5 and scaled["ground_skipped"] == 0
@@ -141,23 +147,14 @@ def test_the_ground_scale_takes_its_horizon_from_the_camera_calibration(
     make_node, tiny_checkpoint, scene, tmp_path, write_calibration
 ):
     """The calibration's cy sets the ground plane's horizon; a cy outside the image is refused at configure."""
-    import time
+    from sensor_msgs.msg import CameraInfo
 
     from e2depth_ros.errors import ConfigError
-    from msg_adapters import encode_event_array
 
     def run(*params: str) -> float:
-        node, _ = make_node(
-            f"checkpoint:={tiny_checkpoint}", "events_type:=dvs_msgs/msg/EventArray", "max_backlog_windows:=1000",
-            "ground_camera_height_m:=6.0", "focal_px:=50.0", *params,
-        )  # fmt: skip
-        batch = scene.moving_bar(1_000_000_000, 300 * scene.ms)
-        for part in scene.split(batch, int(batch.t[0]), 10 * scene.ms):
-            node._on_events(encode_event_array(part))
-        deadline = time.monotonic() + 60.0
-        while node.stats().get("windows_inferred", 0) < 5 and time.monotonic() < deadline:
-            time.sleep(0.05)
-        stats = node.stats()
+        stats = _stats_after_a_moving_bar(
+            make_node, scene, f"checkpoint:={tiny_checkpoint}", "ground_camera_height_m:=6.0", "focal_px:=50.0", *params
+        )
         assert stats["windows_inferred"] == 5 and stats["ground_skipped"] == 0
         return stats["ground_scale"]
 
@@ -166,8 +163,6 @@ def test_the_ground_scale_takes_its_horizon_from_the_camera_calibration(
     assert run() == pytest.approx(centred, rel=1e-6)  # no calibration: the centre row, the same plane
     shifted = run(f"camera_info_file:={write_calibration(tmp_path / 'high.yaml', w, h, (h - 1) / 2 - 6)}")
     assert 1 / 2.5 < shifted < 2.5 and shifted != pytest.approx(centred, rel=1e-3)  # not clamped: the plane moved
-    from sensor_msgs.msg import CameraInfo
-
     node, _ = make_node(
         f"checkpoint:={tiny_checkpoint}", "events_type:=dvs_msgs/msg/EventArray", "ground_camera_height_m:=6.0",
         "camera_info_topic:=camera_info_in",
