@@ -94,6 +94,26 @@ def image_to_depth_m(
     return values
 
 
+def _is_events(connection) -> bool:
+    return connection.msgtype in _EVENT_TYPES_ROS2  # rosbags names ROS 1 types the same way
+
+
+def _is_depth(connection) -> bool:
+    return connection.msgtype == _IMAGE_TYPE and "depth" in connection.topic
+
+
+def _fallback_topic(reader, topic: str, default: str, fits: Callable[[object], bool]) -> str:
+    """``topic``, or where the default name is absent the one topic that ``fits`` (logged): a bag
+    recorded with another driver's names (``/dvs/events``, ``/cam0/events``, MVSEC's ``depth_image_rect``)."""
+    if topic != default or any(c.topic == topic for c in reader.connections):
+        return topic
+    candidates = sorted({c.topic for c in reader.connections if fits(c)})
+    if len(candidates) != 1:
+        return topic  # none or several: the caller's error lists the topics
+    log.warning("the bag has no %s: using %s, its only topic of that kind", topic, candidates[0])
+    return candidates[0]
+
+
 def ground_truth_sibling(path: Path) -> Path | None:
     """MVSEC's ground-truth bag beside a data bag: ``X_data.bag`` -> ``X_gt.bag`` (any suffix, or a
     converted rosbag2 directory ``X_data/`` -> ``X_gt/``), if it exists; None otherwise."""
@@ -130,11 +150,16 @@ class GroundTruthBag:
         self._readers: list = []
         self._open = False
         self._reader = self._open_reader(self.path)
+        events_topic = self.events_topic = _fallback_topic(self._reader, events_topic, DEFAULT_EVENTS_TOPIC, _is_events)
         if self.gt_path is None and depth_topic and all(c.topic != depth_topic for c in self._reader.connections):
             self.gt_path = ground_truth_sibling(self.path)
             if self.gt_path is not None:
                 log.info("%s has no %s: reading the depth from %s beside it", self.path, depth_topic, self.gt_path)
         self._gt_reader = self._open_reader(self.gt_path) if self.gt_path is not None else self._reader
+        if depth_topic:
+            depth_topic = self.depth_topic = _fallback_topic(
+                self._gt_reader, depth_topic, DEFAULT_DEPTH_TOPIC, _is_depth
+            )
         self._events = self._connections(self._reader, self.path, events_topic)
         msgtype = self._events[0].msgtype
         table = _EVENT_TYPES_ROS2 if self._reader.is2 else _EVENT_TYPES_ROS1

@@ -67,6 +67,11 @@ def write_bag(
         dc = writer.add_connection(d_topic, "sensor_msgs/msg/Image", typestore=store) if depth else None
         for stamp, kind, raw in sorted(items, key=lambda i: i[0]):
             writer.write(ev if kind == "e" else dc, stamp, raw)
+        if "right_events_topic" in topics:  # a second camera's events: the same messages
+            right = writer.add_connection(topics["right_events_topic"], "dvs_msgs/msg/EventArray", typestore=store)
+            for stamp, kind, raw in sorted(items, key=lambda i: i[0]):
+                if kind == "e":
+                    writer.write(right, stamp, raw)
     return path
 
 
@@ -265,6 +270,25 @@ def test_mvsec_keeps_depth_in_a_second_bag_and_replay_reads_both(tiny_bag, tiny_
     assert "with ground truth from" in capsys.readouterr().out
     assert docs[1]["gt_bag"] == str(gt) and docs[0]["gt_bag"] is None
     assert docs[0]["metrics"] == docs[1]["metrics"] and docs[1]["frames_scored"] == 3
+
+
+def test_another_drivers_topic_names_are_found_when_they_are_the_only_ones(tiny_bag, tmp_path: Path, caplog) -> None:
+    """``/dvs/events`` (rpg_dvs_ros) and MVSEC's ``depth_image_rect`` stand in for the default names, logged."""
+    _, batches, depth = tiny_bag
+    path = write_bag(tmp_path / "dvs", batches, depth, events_topic="/dvs/events", depth_topic="/dvs/depth_image_rect")
+    with GroundTruthBag(path) as bag:
+        assert (bag.events_topic, bag.depth_topic) == ("/dvs/events", "/dvs/depth_image_rect")
+        assert bag.message_counts == {"/dvs/events": 6, "/dvs/depth_image_rect": 3}
+    assert sum("using /dvs/events, its only topic of that kind" in r.message for r in caplog.records) == 1
+    with pytest.raises(BagError, match="has no topic '/davis/left/events_'"):
+        GroundTruthBag(path, events_topic="/davis/left/events_")  # a name the user gave is never replaced
+    stereo = write_bag(
+        tmp_path / "stereo", batches, depth, events_topic="/cam0/events", right_events_topic="/cam1/events"
+    )
+    with pytest.raises(BagError, match=r"no topic '/davis/left/events'; topics: \['/cam0/events', '/cam1/events'"):
+        GroundTruthBag(stereo)  # two cameras: which one is for the user to say
+    with GroundTruthBag(stereo, events_topic="/cam1/events") as bag:
+        assert bag.events_topic == "/cam1/events"
 
 
 def test_the_ground_truth_bag_beside_a_data_bag(tmp_path: Path) -> None:
