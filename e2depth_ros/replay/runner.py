@@ -120,6 +120,7 @@ class ReplayResult:
     sync: str
     events_type: str
     gt_bag: str | None = None
+    topics: dict = field(default_factory=dict)
     messages: int = 0
     events: int = 0
     gt_frames: int = 0
@@ -227,7 +228,11 @@ def replay_bag(
     window_ns = round(cfg.window_ms * 1e6)
     source = open_ground_truth(path, events_topic=cfg.events_topic, depth_topic=cfg.depth_topic, gt_path=cfg.gt_bag)
     with source as bag:
-        result = ReplayResult(str(path), cfg.sync, bag.events_type or SHARD_EVENTS, gt_bag=cfg.gt_bag)
+        gt_path, topics = getattr(bag, "gt_path", None), {"events": getattr(bag, "events_topic", None)}
+        topics["depth"] = getattr(bag, "depth_topic", None)  # as read: a fallback may have replaced a default
+        result = ReplayResult(
+            str(path), cfg.sync, bag.events_type or SHARD_EVENTS, str(gt_path) if gt_path else None, topics
+        )
         frame_sync = cfg.sync == "frames"
         camera = CameraSetup.resolve(
             mode=cfg.canonical_camera,

@@ -263,16 +263,18 @@ def test_mvsec_keeps_depth_in_a_second_bag_and_replay_reads_both(tiny_bag, tiny_
     with pytest.raises(BagError, match=r"nope.*does not exist"):
         GroundTruthBag(data, gt_path=tmp_path / "nope")
     docs = []
-    for args in ([str(path)], [str(data), "--gt-bag", str(gt)]):
+    for args in ([str(path)], [str(data), "--gt-bag", str(gt)], [str(data)]):
         out = tmp_path / "r.json"
         assert main([*args, "--checkpoint", str(tiny_checkpoint), "--output", str(out), "--threads", "1"]) == 0
         docs.append(json.loads(out.read_text()))
     assert "with ground truth from" in capsys.readouterr().out
-    assert docs[1]["gt_bag"] == str(gt) and docs[0]["gt_bag"] is None
-    assert docs[0]["metrics"] == docs[1]["metrics"] and docs[1]["frames_scored"] == 3
+    assert docs[1]["gt_bag"] == docs[2]["gt_bag"] == str(gt) and docs[0]["gt_bag"] is None  # given, or beside it
+    assert docs[0]["metrics"] == docs[1]["metrics"] == docs[2]["metrics"] and docs[1]["frames_scored"] == 3
 
 
-def test_another_drivers_topic_names_are_found_when_they_are_the_only_ones(tiny_bag, tmp_path: Path, caplog) -> None:
+def test_another_drivers_topic_names_are_found_when_they_are_the_only_ones(
+    tiny_bag, tiny_checkpoint, tmp_path: Path, caplog
+) -> None:
     """``/dvs/events`` (rpg_dvs_ros) and MVSEC's ``depth_image_rect`` stand in for the default names, logged."""
     _, batches, depth = tiny_bag
     path = write_bag(tmp_path / "dvs", batches, depth, events_topic="/dvs/events", depth_topic="/dvs/depth_image_rect")
@@ -280,6 +282,10 @@ def test_another_drivers_topic_names_are_found_when_they_are_the_only_ones(tiny_
         assert (bag.events_topic, bag.depth_topic) == ("/dvs/events", "/dvs/depth_image_rect")
         assert bag.message_counts == {"/dvs/events": 6, "/dvs/depth_image_rect": 3}
     assert sum("using /dvs/events, its only topic of that kind" in r.message for r in caplog.records) == 1
+    from e2depth_ros.replay.runner import replay_bag
+
+    result = replay_bag(path, _estimator(tiny_checkpoint))
+    assert result.topics == {"events": "/dvs/events", "depth": "/dvs/depth_image_rect"} and result.frames_scored == 3
     with pytest.raises(BagError, match="has no topic '/davis/left/events_'"):
         GroundTruthBag(path, events_topic="/davis/left/events_")  # a name the user gave is never replaced
     stereo = write_bag(
