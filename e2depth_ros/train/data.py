@@ -279,8 +279,15 @@ def shard_focal_px(meta: dict) -> float | None:
 
 
 def bag_files(path: Path) -> list[Path]:
-    """The files whose bytes make a bag: the file itself, or every file of a rosbag2 directory."""
-    return sorted(p for p in path.iterdir() if p.is_file()) if path.is_dir() else [path]
+    """The files whose bytes make a bag: the file itself, or every file of a rosbag2 directory,
+    and those of the ``*_gt`` bag beside a ``*_data`` one (where its depth may come from)."""
+    from e2depth_ros.evaluation.bag import ground_truth_sibling
+
+    def files(bag: Path) -> list[Path]:
+        return sorted(p for p in bag.iterdir() if p.is_file()) if bag.is_dir() else [bag]
+
+    sibling = ground_truth_sibling(path)
+    return files(path) + (files(sibling) if sibling is not None else [])
 
 
 def load_bag_sequence(

@@ -308,6 +308,12 @@ def test_the_ground_truth_bag_beside_a_data_bag(tmp_path: Path) -> None:
     (tmp_path / "day2_data").mkdir()
     (tmp_path / "day2_gt").mkdir()  # rosbags-convert output: directories
     assert ground_truth_sibling(tmp_path / "day2_data") == tmp_path / "day2_gt"
+    for part in ("day2_data/day2_data_0.mcap", "day2_gt/day2_gt_0.mcap", "day2_gt/metadata.yaml"):
+        (tmp_path / part).write_bytes(b"")
+    from e2depth_ros.train.data import bag_files
+
+    names = [p.name for p in bag_files(tmp_path / "day2_data")]  # the training cache's key covers both bags
+    assert names == ["day2_data_0.mcap", "day2_gt_0.mcap", "metadata.yaml"]
     (tmp_path / "day3.bag").write_bytes(b"")
     assert ground_truth_sibling(tmp_path / "day3.bag") is None  # not named *_data
 
