@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -546,7 +547,13 @@ def run_node(make_node: Callable[[], Node], argv: list[str] | None, *, prog: str
         rclpy.spin(node)
     except E2DepthError as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
-        return EXIT_BAD_CONFIG
+        # A node destroyed right after it was created (a bad parameter, a bad checkpoint) crashed or hung in
+        # rmw_fastrtps about once in 30 starts with other participants discovering it.  Nothing ran yet, so
+        # nothing needs tearing down: the line above is the report, and the exit code says it.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        logging.shutdown()
+        os._exit(EXIT_BAD_CONFIG)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:

@@ -12,6 +12,7 @@ its modules (see :mod:`e2depth_ros.cli`).
 
 from __future__ import annotations
 
+import functools
 import sys
 from typing import TYPE_CHECKING
 
@@ -28,21 +29,24 @@ __all__ = ["NODE_NAME", "DepthNode", "main"]
 class DepthNode(DepthCore, Node):
     """Subscribes to raw event messages and publishes ``~/depth`` (32FC1 m), see module docstring."""
 
-    def __init__(self, *, context: Context | None = None) -> None:
+    def __init__(self, *, context: Context | None = None, close_on_error: bool = True) -> None:
+        """``close_on_error`` False leaves a failed node to the caller: the executable reports the error
+        before any teardown (destroying a just-created node can crash in the middleware, see ``run_node``)."""
         super().__init__(NODE_NAME, context=context)
         try:
             self._init_core(read_only=True)
             self._configure_core()
             self._activate_core()
         except BaseException:
-            self.close()
+            if close_on_error:
+                self.close()
             raise
 
 
 def main(argv: list[str] | None = None) -> int:
     """``depth_node [--ros-args ...]``; returns the exit code."""
     return run_node(
-        DepthNode,
+        functools.partial(DepthNode, close_on_error=False),
         argv,
         prog=NODE_NAME,
         description="E2Depth: event stream -> ~/depth (sensor_msgs/Image 32FC1, metres, NaN invalid).",
