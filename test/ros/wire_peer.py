@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -50,7 +51,6 @@ def publish(entries: list[dict[str, str]], timeout: float) -> int:
     for publisher, _ in publishers:
         publisher.wait_for_all_acked(Duration(seconds=timeout))
     print("PUBLISHED", flush=True)
-    node.destroy_node()
     return 0
 
 
@@ -76,7 +76,6 @@ def receive(entries: list[dict[str, str]], timeout: float) -> int:
         for i, raw in enumerate(received[e["topic"]][:SENDS_PER_TOPIC]):
             Path(f"{e['payload']}.received.{i}").write_bytes(raw)
     print("RECEIVED", flush=True)
-    node.destroy_node()
     return 0
 
 
@@ -88,11 +87,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     entries = json.loads(args.manifest.read_text())
     rclpy.init()
-    try:
-        return (publish if args.mode == "publish" else receive)(entries, args.timeout)
-    finally:
-        rclpy.try_shutdown()
+    return (publish if args.mode == "publish" else receive)(entries, args.timeout)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # The peer has reported by now.  Tearing its participant down while the other peer tears down its own
+    # hung in rmw_fastrtps once in CI (destroy during discovery), and this test is about the bytes, not
+    # about shutdown: leave without rmw teardown.
+    code = main()
+    sys.stdout.flush()
+    os._exit(code)
