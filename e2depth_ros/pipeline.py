@@ -384,6 +384,7 @@ class DepthPipeline:
             counts = pixel_event_counts(window.events.x, window.events.y, width, height)
         quiet = self._hold is not None and self._hold.quiet(structured_activity(counts, duration_ns / 1e9), duration_ns)
         held = quiet and self._last is not None
+        row = self._ground_row(height) if self._ground is not None else None  # once per window: it takes the lock
         grid, dropped = self._builder.build(window)  # also on a held window: its dropped events count
         if held:
             log_depth, depth_m = (a.copy() for a in self._last)
@@ -396,9 +397,8 @@ class DepthPipeline:
             if self._hold is not None:
                 self._last = (log_depth, depth_m)
             if self._ground is not None:
-                self._update_ground(depth_m, setup)
+                self._update_ground(depth_m, setup, row)
         if self._ground is not None:
-            row = self._ground_row(depth_m.shape[0])
             log_depth, depth_m = self._ground.apply(
                 log_depth, depth_m, self._estimator.encoding, setup.input_focal_px, row
             )
@@ -427,7 +427,7 @@ class DepthPipeline:
             extras=extras,
         )
 
-    def _update_ground(self, depth_m: np.ndarray, setup: CameraSetup) -> None:
+    def _update_ground(self, depth_m: np.ndarray, setup: CameraSetup, principal_row: float | None) -> None:
         """Feed one stepped depth image to the ground scale; without a focal length it cannot, and says so once."""
         focal = setup.input_focal_px
         if focal is None:
@@ -436,7 +436,7 @@ class DepthPipeline:
                 self._ground_warned = True
             skipped = True
         else:
-            skipped = not self._ground.update(depth_m, focal, self._ground_row(depth_m.shape[0]))
+            skipped = not self._ground.update(depth_m, focal, principal_row)
         if skipped:
             with self._lock:
                 self._counters.ground_skipped += 1

@@ -228,8 +228,8 @@ def replay_bag(
     window_ns = round(cfg.window_ms * 1e6)
     source = open_ground_truth(path, events_topic=cfg.events_topic, depth_topic=cfg.depth_topic, gt_path=cfg.gt_bag)
     with source as bag:
-        gt_path, topics = getattr(bag, "gt_path", None), {"events": getattr(bag, "events_topic", None)}
-        topics["depth"] = getattr(bag, "depth_topic", None)  # as read: a fallback may have replaced a default
+        gt_path = getattr(bag, "gt_path", None)  # a shard has neither a second bag nor topics
+        topics = {"events": getattr(bag, "events_topic", None), "depth": getattr(bag, "depth_topic", None)}  # as read
         result = ReplayResult(
             str(path), cfg.sync, bag.events_type or SHARD_EVENTS, str(gt_path) if gt_path else None, topics
         )
