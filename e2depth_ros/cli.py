@@ -28,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "train": ("e2depth_ros.train.cli:main", "train the network on simulated shards or bags"),
     "average": ("e2depth_ros.train.average:main", "average checkpoints' weights (SWA) into one checkpoint"),
+    "widen": ("e2depth_ros.train.widen:main", "widen a trained checkpoint's channels, keeping its outputs"),
     "simulate": ("e2depth_ros.sim.cli:main", "generate a DENSE-like synthetic event dataset"),
     "predict": ("e2depth_ros.predict:main", "run a checkpoint on voxel grids or event windows"),
     "bench": ("e2depth_ros.bench.cli:main", "measure throughput against in-run baselines"),
