@@ -211,6 +211,21 @@ datasets:
     camera_height: [1.0, 2.4]
     variety: 2
     split: train
+  # phase 31: the same widened world with contrast thresholds drawn from U(0.08, 0.6) instead of
+  # U(0.15, 0.45): v6 loses most at C = 0.15 (card, known failure cases), and a sensor or generator
+  # we have not seen may sit outside the default range on either side
+  davis346_contrast:
+    seed: 2065
+    sequences: 12
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    contrast_range: [0.08, 0.6]
+    split: train
   # held-out test sequences at the DAVIS346 geometry, one per lighting condition, as mcap bags for
   # `e2depth replay` (each is a one-sequence dataset: its single sequence sits in train/)
   test346_day:

@@ -130,6 +130,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar=("CPOS", "CNEG"),
         help="fixed contrast thresholds (log units); default drawn per sequence",
     )
+    p.add_argument(
+        "--contrast-range",
+        type=float,
+        nargs=2,
+        default=(0.15, 0.45),
+        metavar=("LOW", "HIGH"),
+        help="range of the per-sequence draw of C+ (log units; C- = C+ * U(0.8, 1.25)); default 0.15 0.45",
+    )
     p.add_argument("--no-noise", action="store_true", help="no shot noise, leak or refractory period")
     p.add_argument("--max-px-per-step", type=float, default=2.0, help="image motion bound per render step (px)")
     p.add_argument(
@@ -184,6 +192,7 @@ def _specs(args: argparse.Namespace) -> list[SequenceSpec]:
             stops=not args.no_stops,
             scene=scene,
             contrast=tuple(args.contrast) if args.contrast else None,
+            contrast_range=tuple(args.contrast_range),
             noise=not args.no_noise,
             max_px_per_step=args.max_px_per_step,
             motion_percentile=args.motion_percentile,

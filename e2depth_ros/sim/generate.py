@@ -49,7 +49,8 @@ class SequenceSpec:
     """Everything that determines one sequence (with ``seed`` and ``index``, the output is fixed).
 
     ``focal_px`` None draws f ~ U(190, 230) px scaled to ``width`` / 346; ``contrast`` None
-    draws C+ ~ U(0.15, 0.45) and C- = C+ * U(0.8, 1.25) per sequence.  ``variety`` 1 adds the
+    draws C+ ~ U(``contrast_range``), by default U(0.15, 0.45), and C- = C+ * U(0.8, 1.25) per
+    sequence.  ``variety`` 1 adds the
     wider draws (heading wiggle up to 9 deg, camera pitch -4..4 deg, hot pixels, per-pixel
     refractory spread, threshold drift); 2 adds to those a wider world: cross streets, highways
     (15-30 m/s, no stops), a right turn at an intersection in reach in 70 % of the sequences,
@@ -69,6 +70,7 @@ class SequenceSpec:
     rotations: bool = True
     scene: SceneConfig = field(default_factory=SceneConfig)
     contrast: tuple[float, float] | None = None
+    contrast_range: tuple[float, float] = (0.15, 0.45)
     sigma: float = 0.03
     noise: bool = True
     max_px_per_step: float = 2.0
@@ -93,6 +95,9 @@ class SequenceSpec:
             raise ConfigError(f"motion_percentile must be within [50, 100], got {self.motion_percentile}")
         if self.supersample not in (1, 2, 3, 4):
             raise ConfigError(f"supersample must be 1..4, got {self.supersample}")
+        lo, hi = self.contrast_range
+        if not 0.0 < lo <= hi:
+            raise ConfigError(f"contrast_range must satisfy 0 < low <= high, got {self.contrast_range}")
         check_variety(self.variety)
 
 
@@ -183,7 +188,7 @@ def _draw_parameters(spec: SequenceSpec, rng: np.random.Generator, scene: Scene)
     if spec.contrast is not None:
         c_pos, c_neg = spec.contrast
     else:
-        c_pos = rng.uniform(0.15, 0.45)
+        c_pos = rng.uniform(*spec.contrast_range)
         c_neg = c_pos * rng.uniform(0.8, 1.25)
     defects = {}
     if spec.variety and spec.noise:

@@ -199,3 +199,26 @@ def test_variety_levels_on_the_command_line_and_in_specs(tmp_path) -> None:
         parse("--variety", "3")
     with pytest.raises(ConfigError, match="variety"):
         SequenceSpec(index=0, seed=0, seconds=1.0, variety=3)
+
+
+def test_contrast_is_drawn_from_the_requested_range_and_the_default_keeps_old_draws(tmp_path) -> None:
+    from e2depth_ros.sim.cli import _specs
+
+    def contrasts(**kw) -> list[tuple[float, float]]:
+        out = []
+        for index in range(6):
+            events = build_world(SequenceSpec(index=index, seed=7, seconds=1.0, **kw))[3]
+            out.append((events.c_pos, events.c_neg))
+        return out
+
+    default = contrasts()
+    assert default == contrasts(contrast_range=(0.15, 0.45)), "the default range is U(0.15, 0.45)"
+    assert all(0.15 <= c <= 0.45 for c, _ in default)
+    low = contrasts(contrast_range=(0.05, 0.1))
+    assert all(0.05 <= c <= 0.1 and 0.8 * c <= n <= 1.25 * c for c, n in low)
+    assert contrasts(contrast=(0.3, 0.2)) == [(0.3, 0.2)] * 6
+    for bad in ((0.0, 0.3), (0.4, 0.2)):
+        with pytest.raises(ConfigError, match="contrast_range"):
+            SequenceSpec(index=0, seed=0, seconds=1.0, contrast_range=bad)
+    args = build_parser().parse_args(["--out", str(tmp_path), "--sequences", "2", "--contrast-range", "0.08", "0.6"])
+    assert {s.contrast_range for s in _specs(args)} == {(0.08, 0.6)}
