@@ -31,8 +31,6 @@ from e2depth_ros.model.network import E2DepthNet
 
 __all__ = ["main", "widen_checkpoint", "widen_model"]
 
-log = logging.getLogger(__name__)
-
 #: blocks of one channel axis: widths (in channels of the narrow network) of the runs that are
 #: widened each on its own; None marks an axis that keeps its size (the input bins, the output)
 Blocks = list[int] | None
@@ -87,7 +85,7 @@ def widen_model(model: E2DepthNet, factor: int = 2, *, spread: float = 0.5, seed
     U(1 - spread, 1 + spread) and normalised; 0 gives equal shares (copies that never diverge).
 
     Raises ConfigError for a factor below 2, a spread outside [0, 1), or a layout other than
-    ConvLSTM with summed skips and no normalisation (the ones whose channel blocks are known here).
+    ConvLSTM with summed skips, no normalisation and upsample-conv decoders (whose channel blocks are known here).
     """
     config = model.config
     if factor < 2:
@@ -96,29 +94,32 @@ def widen_model(model: E2DepthNet, factor: int = 2, *, spread: float = 0.5, seed
     if not 0.0 <= spread < 1.0:
         msg = f"the share spread must be in [0, 1), got {spread}"
         raise ConfigError(msg)
-    if (config.recurrent_block_type, config.skip_type, config.norm) != ("convlstm", "sum", "none"):
+    layout = (config.recurrent_block_type, config.skip_type, config.norm, config.use_upsample_conv)
+    if layout != ("convlstm", "sum", "none", True):
         msg = (
-            "widening supports ConvLSTM, summed skips and no normalisation (the official E2Depth layout); "
-            f"this model has {config.recurrent_block_type}, {config.skip_type}, norm {config.norm}"
+            "widening supports ConvLSTM, summed skips, no normalisation and upsample-conv decoders (the official "
+            f"E2Depth layout); this model has {config.recurrent_block_type}, {config.skip_type}, norm {config.norm}, "
+            f"use_upsample_conv {config.use_upsample_conv}"
         )
         raise ConfigError(msg)
     wide = E2DepthNet(dataclasses.replace(config, base_num_channels=config.base_num_channels * factor))
     gen = torch.Generator().manual_seed(seed)
     narrow_state, wide_state = model.state_dict(), wide.state_dict()
-    for prefix, (out_blocks, in_blocks) in _axis_blocks(config).items():
+    layers = _axis_blocks(config)
+    for prefix, (out_blocks, in_blocks) in layers.items():
         weight, bias = narrow_state[f"{prefix}.weight"], narrow_state[f"{prefix}.bias"]
         target = wide_state[f"{prefix}.weight"]
         rows = _index(out_blocks, factor, weight.shape[0])
         cols = _index(in_blocks, factor, weight.shape[1])
-        new = weight[rows][:, cols].clone()
+        new = weight[rows][:, cols]  # advanced indexing copies
         if in_blocks is not None:
             new *= _shares(in_blocks, factor, tuple(new.shape), spread, gen)
         if new.shape != target.shape:
             msg = f"{prefix}: widened to {tuple(new.shape)}, the wide network expects {tuple(target.shape)}"
             raise ConfigError(msg)
         wide_state[f"{prefix}.weight"] = new
-        wide_state[f"{prefix}.bias"] = bias[rows].clone()
-    missing = set(wide_state) - {f"{p}.{w}" for p in _axis_blocks(config) for w in ("weight", "bias")}
+        wide_state[f"{prefix}.bias"] = bias[rows]
+    missing = set(wide_state) - {f"{p}.{w}" for p in layers for w in ("weight", "bias")}
     if missing:
         msg = f"parameters with no known channel layout: {sorted(missing)[:5]}"
         raise ConfigError(msg)

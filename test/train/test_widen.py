@@ -81,6 +81,7 @@ def test_equal_shares_are_available_and_keep_the_copies_identical() -> None:
         ({"skip_type": "concat"}, 2, 0.5, "summed skips"),
         ({"recurrent_block_type": "convgru"}, 2, 0.5, "ConvLSTM"),
         ({"norm": "BN"}, 2, 0.5, "normalisation"),
+        ({"use_upsample_conv": False}, 2, 0.5, "upsample-conv"),
     ],
 )
 def test_unsupported_requests_are_refused(change: dict, factor: int, spread: float, match: str) -> None:
