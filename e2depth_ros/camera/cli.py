@@ -1,4 +1,4 @@
-"""The canonical-camera options shared by ``replay``, ``predict`` and ``train``."""
+"""The canonical-camera options shared by ``replay``, ``evaluate``, ``predict`` and ``train``."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import argparse
 from e2depth_ros.camera.canonical import SPLAT_MODES
 from e2depth_ros.camera.intrinsics import CAMERA_MODES
 
-__all__ = ["add_camera_arguments"]
+__all__ = ["add_camera_arguments", "camera_options"]
 
 
 def add_camera_arguments(parser: argparse.ArgumentParser, *, camera_info: bool = True) -> None:
@@ -35,3 +35,14 @@ def add_camera_arguments(parser: argparse.ArgumentParser, *, camera_info: bool =
         group.add_argument(
             "--camera-info-topic", default=DEFAULT_CAMERA_INFO_TOPIC, help="sensor_msgs/CameraInfo topic in the bag"
         )
+
+
+def camera_options(args: argparse.Namespace) -> dict:
+    """The ``ReplayConfig`` fields of :func:`add_camera_arguments`'s options (replay and evaluate read bags alike)."""
+    return {
+        "canonical_camera": args.canonical_camera,
+        "focal_px": args.focal_px,
+        "canonical_focal_px": args.canonical_focal_px,
+        "camera_info_topic": args.camera_info_topic,
+        "splat": args.splat,
+    }

@@ -20,6 +20,7 @@ import sys
 from dataclasses import asdict, replace
 from pathlib import Path
 
+from e2depth_ros.camera.cli import add_camera_arguments, camera_options
 from e2depth_ros.errors import ConfigError, E2DepthError
 from e2depth_ros.evaluation.runtime import add_runtime_arguments, ground_config, hold_config, torch_threads
 from e2depth_ros.evaluation.sequences import SPLITS, UNKNOWN, EvalSequence, find_sequences
@@ -63,6 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--sync", choices=("frames", "fixed"), default="frames", help="as e2depth replay (default frames)")
     p.add_argument("--max-frames", type=int, default=0, help="score at most N frames per sequence (0 = all)")
+    add_camera_arguments(p)
     add_runtime_arguments(p)
     p.add_argument(
         "--ground-from-meta",
@@ -86,17 +88,20 @@ def evaluate(
     ground: GroundScaleConfig | None = None,
     ground_from_meta: bool = False,
     monotone_columns: bool = True,
+    camera: dict | None = None,
 ) -> list[dict]:
     """Replay and score each sequence; one row per sequence with its ``model``, ``constant`` and ``motion`` values.
 
     ``hold``: the standstill hold stage's settings (None = every window steps the network).
     ``ground``: the ground scale stage's (None = off); ``ground_from_meta`` gives it each
     sequence's own recorded camera height and mounting pitch instead (simulated sequences), with
-    the street prior ``monotone_columns``.
+    the street prior ``monotone_columns``.  ``camera``: the canonical-camera fields of
+    :class:`~e2depth_ros.replay.runner.ReplayConfig` (:func:`~e2depth_ros.camera.cli.camera_options`),
+    the same for every sequence; by default each sequence's own camera_info against the checkpoint's camera.
     """
     from e2depth_ros.replay.runner import ReplayConfig, replay_bag
 
-    config = ReplayConfig(sync=sync, max_frames=max_frames, standstill_hold=hold, ground=ground)
+    config = ReplayConfig(sync=sync, max_frames=max_frames, standstill_hold=hold, ground=ground, **(camera or {}))
     rows = []
     for seq in sequences:
         if ground_from_meta:
@@ -121,6 +126,8 @@ def evaluate(
                 "layout": seq.layout,
                 "mean_speed_mps": seq.mean_speed_mps,
                 "input_focal_px": result.camera.get("input_focal_px"),
+                "canonical_applied": result.camera.get("applied"),
+                "network_resolution": result.camera.get("network_resolution"),
                 "frames_scored": result.frames_scored,
                 "windows_held": result.pipeline.get("windows_held", 0),
                 "ground_scale": result.ground_scale,
@@ -185,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
                 ground=ground_config(args),
                 ground_from_meta=args.ground_from_meta,
                 monotone_columns=args.monotone_columns,
+                camera=camera_options(args),
             )
     except E2DepthError as err:
         print(f"e2depth evaluate: error: {err}", file=sys.stderr)
@@ -204,6 +212,7 @@ def main(argv: list[str] | None = None) -> int:
         "constant_m": args.constant_m,
         "standstill_hold": None if hold is None else asdict(hold),
         "ground_from_meta": args.ground_from_meta,
+        "camera": camera_options(args),
         "group_by": key,
         "summary_keys": list(SUMMARY_KEYS),
         "groups": groups,

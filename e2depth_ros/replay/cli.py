@@ -14,7 +14,7 @@ import logging
 import sys
 from pathlib import Path
 
-from e2depth_ros.camera.cli import add_camera_arguments
+from e2depth_ros.camera.cli import add_camera_arguments, camera_options
 from e2depth_ros.errors import E2DepthError
 from e2depth_ros.evaluation.bag import DEFAULT_DEPTH_TOPIC, DEFAULT_EVENTS_TOPIC
 from e2depth_ros.evaluation.metrics import format_table
@@ -110,14 +110,10 @@ def main(argv: list[str] | None = None) -> int:
             crop_ymax=args.crop_ymax,
             max_frames=args.max_frames,
             keep_predictions=args.save_predictions is not None,
-            canonical_camera=args.canonical_camera,
-            focal_px=args.focal_px,
-            canonical_focal_px=args.canonical_focal_px,
-            camera_info_topic=args.camera_info_topic,
-            splat=args.splat,
             standstill_hold=hold_config(args),
             ground=ground_config(args),
             gt_bag=str(args.gt_bag) if args.gt_bag else None,
+            **camera_options(args),
         )
         pictures = None
         if args.video or args.frames:

@@ -128,6 +128,40 @@ def test_evaluate_cli_matches_replay_and_an_independent_constant(
     assert doc["motion_groups"]["moving"]["all"]["sequences"] == 3 and "model, moving frames" in table
 
 
+def test_evaluate_takes_replays_camera_options(dataset: Path, tiny_checkpoint: Path, tmp_path: Path) -> None:
+    """``--canonical-focal-px`` / ``--canonical-camera`` reach every sequence's replay, as in ``e2depth replay``."""
+    from e2depth_ros.evaluation.cli import main as evaluate
+    from e2depth_ros.replay.cli import main as replay
+
+    (seq,) = find_sequences([dataset], "test")
+    meta = json.loads((seq.bag.parent / "meta.json").read_text())
+    half = f"{meta['fx'] / 2:g}"  # the tiny checkpoint records no camera: only the override gives it one
+    base = [str(dataset), "--checkpoint", str(tiny_checkpoint), "--quiet"]
+    runs = {}
+    for name, flags in {
+        "default": [],
+        "half": ["--canonical-focal-px", half],
+        "off": ["--canonical-focal-px", half, "--canonical-camera", "off"],
+    }.items():
+        out = tmp_path / f"{name}.json"
+        assert evaluate([*base, *flags, "--output", str(out)]) == 0
+        doc = json.loads(out.read_text())
+        (runs[name],) = doc["sequences"]
+        assert doc["camera"]["canonical_focal_px"] == float(flags[1] if flags else 0)
+        single = tmp_path / f"replay_{name}.json"
+        assert (
+            replay([str(seq.bag), "--checkpoint", str(tiny_checkpoint), *flags, "--output", str(single), "--quiet"])
+            == 0
+        )
+        assert json.loads(single.read_text())["metrics"] == runs[name]["metrics"]
+    sensor = [meta["width"], meta["height"]]
+    assert not runs["default"]["canonical_applied"] and runs["default"]["network_resolution"] == sensor
+    assert runs["half"]["canonical_applied"]
+    assert runs["half"]["network_resolution"] == [round(meta["width"] / 2), round(meta["height"] / 2)]
+    assert runs["half"]["metrics"] != runs["default"]["metrics"]
+    assert runs["off"]["network_resolution"] == sensor and runs["off"]["metrics"] == runs["default"]["metrics"]
+
+
 def test_evaluate_cli_errors_are_one_line(dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     from e2depth_ros.evaluation.cli import main as evaluate
 
