@@ -180,6 +180,7 @@ def main(argv: list[str] | None = None) -> int:
 
         args.checkpoint = require_checkpoint(args.checkpoint)
         hold = hold_config(args)
+        camera = camera_options(args)
         estimator = DepthEstimator.from_checkpoint(args.checkpoint, device=args.device, precision=args.precision)
         with torch_threads(args.threads):
             rows = evaluate(
@@ -192,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
                 ground=ground_config(args),
                 ground_from_meta=args.ground_from_meta,
                 monotone_columns=args.monotone_columns,
-                camera=camera_options(args),
+                camera=camera,
             )
     except E2DepthError as err:
         print(f"e2depth evaluate: error: {err}", file=sys.stderr)
@@ -212,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
         "constant_m": args.constant_m,
         "standstill_hold": None if hold is None else asdict(hold),
         "ground_from_meta": args.ground_from_meta,
-        "camera": camera_options(args),
+        "camera": camera,
         "group_by": key,
         "summary_keys": list(SUMMARY_KEYS),
         "groups": groups,

@@ -21,7 +21,7 @@ from typing import TextIO
 import numpy as np
 
 from e2depth_ros.errors import E2DepthError
-from e2depth_ros.sim.generate import SequenceSpec, simulate_sequence
+from e2depth_ros.sim.generate import DEFAULT_CONTRAST_RANGE, SequenceSpec, simulate_sequence
 from e2depth_ros.sim.scene import LAYOUTS, LIGHTING, VARIETY_LEVELS, SceneConfig, camera_from_hfov
 from e2depth_ros.sim.shards import SPLITS, write_sequence
 
@@ -134,9 +134,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--contrast-range",
         type=float,
         nargs=2,
-        default=(0.15, 0.45),
+        default=DEFAULT_CONTRAST_RANGE,
         metavar=("LOW", "HIGH"),
-        help="range of the per-sequence draw of C+ (log units; C- = C+ * U(0.8, 1.25)); default 0.15 0.45",
+        help="range of the per-sequence draw of C+ (log units; C- = C+ * U(0.8, 1.25)); default %(default)s",
     )
     p.add_argument("--no-noise", action="store_true", help="no shot noise, leak or refractory period")
     p.add_argument("--max-px-per-step", type=float, default=2.0, help="image motion bound per render step (px)")

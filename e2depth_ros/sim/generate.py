@@ -33,7 +33,15 @@ from e2depth_ros.sim.scene import (
 )
 from e2depth_ros.types import EventBatch
 
-__all__ = ["EPOCH_NS", "SequenceSpec", "SimulatedSequence", "build_world", "image_motion", "simulate_sequence"]
+__all__ = [
+    "DEFAULT_CONTRAST_RANGE",
+    "EPOCH_NS",
+    "SequenceSpec",
+    "SimulatedSequence",
+    "build_world",
+    "image_motion",
+    "simulate_sequence",
+]
 
 log = logging.getLogger(__name__)
 
@@ -42,6 +50,8 @@ EPOCH_NS = 1_500_000_000 * 10**9
 #: spacing of the time bases of consecutive sequences
 SEQUENCE_SPACING_NS = 3600 * 10**9
 DAVIS_WIDTH = 346
+#: the range of the per-sequence draw of C+ (log units) when no contrast is fixed
+DEFAULT_CONTRAST_RANGE = (0.15, 0.45)
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,7 +80,7 @@ class SequenceSpec:
     rotations: bool = True
     scene: SceneConfig = field(default_factory=SceneConfig)
     contrast: tuple[float, float] | None = None
-    contrast_range: tuple[float, float] = (0.15, 0.45)
+    contrast_range: tuple[float, float] = DEFAULT_CONTRAST_RANGE
     sigma: float = 0.03
     noise: bool = True
     max_px_per_step: float = 2.0
