@@ -103,8 +103,9 @@ def _nodes(context: LaunchContext) -> list:
         return [node]
 
     def transition(transition_id: int) -> EmitEvent:
-        return EmitEvent(event=ChangeState(lifecycle_node_matcher=lambda action: action is node,
-                                           transition_id=transition_id))
+        return EmitEvent(
+            event=ChangeState(lifecycle_node_matcher=lambda action: action is node, transition_id=transition_id)
+        )
 
     activate_when_configured = RegisterEventHandler(
         OnStateTransition(target_lifecycle_node=node, start_state="configuring", goal_state="inactive",

@@ -65,8 +65,10 @@ VENDOR_REQUIREMENTS = ("osrf-pycommon==2.0.2", "psutil==7.2.2")
 #: archive -> its Python package folders, in install order
 VENDOR_PYTHON = (
     ("ros2-launch-jazzy.tar.gz", ("launch/launch", "launch/launch_xml", "launch/launch_yaml", "launch/launch_testing")),
-    ("ros2-launch_ros-jazzy.tar.gz",
-     ("launch_ros/launch_ros", "launch_ros/ros2launch", "launch_ros/launch_testing_ros")),
+    (
+        "ros2-launch_ros-jazzy.tar.gz",
+        ("launch_ros/launch_ros", "launch_ros/ros2launch", "launch_ros/launch_testing_ros"),
+    ),
     # ros2 topic / service / param / lifecycle / interface import rosidl_runtime_py, which has no PyPI wheel
     ("ros2-ros2cli-jazzy.tar.gz", ("ros2cli/ros2cli", "ros2cli/ros2pkg", "ros2cli/ros2run", "ros2cli/ros2node")),
 )
@@ -148,16 +150,31 @@ def _reason(output: str, fallback: str) -> str:
     return lines[-1] if lines else fallback
 
 
-def run(ctx: Context, step: str, cmd: Sequence[str | Path], *, what: str, cwd: Path | None = None,
-        env: dict[str, str] | None = None) -> str:
+def run(
+    ctx: Context,
+    step: str,
+    cmd: Sequence[str | Path],
+    *,
+    what: str,
+    cwd: Path | None = None,
+    env: dict[str, str] | None = None,
+) -> str:
     """Run ``cmd``, appending its output to the step's log; raise ``SetupError`` naming ``what`` on failure."""
     argv = [str(c) for c in cmd]
     with ctx.log(step).open("a") as log:
         log.write(f"\n$ {' '.join(argv)}\n")
         log.flush()
         try:
-            proc = subprocess.run(argv, cwd=cwd, env=env or child_env(ctx), stdin=subprocess.DEVNULL,
-                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, check=False)
+            proc = subprocess.run(
+                argv,
+                cwd=cwd,
+                env=env or child_env(ctx),
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+                check=False,
+            )
         except OSError as err:
             raise SetupError(f"{what}: cannot run {argv[0]}: {err.strerror}") from err
         log.write(proc.stdout)
@@ -171,8 +188,15 @@ def venv_python_runs(ctx: Context) -> str | None:
     if not ctx.python.exists():
         return f"{ctx.python} is missing or a dangling link"
     try:
-        proc = subprocess.run([str(ctx.python), "-c", "import sys; print(sys.prefix)"], env=child_env(ctx),
-                              stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=120, check=False)
+        proc = subprocess.run(
+            [str(ctx.python), "-c", "import sys; print(sys.prefix)"],
+            env=child_env(ctx),
+            stdin=subprocess.DEVNULL,
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=False,
+        )
     except (OSError, subprocess.TimeoutExpired) as err:
         return f"{ctx.python} does not run: {err}"
     if proc.returncode != 0:
@@ -184,7 +208,7 @@ def venv_eval(ctx: Context, step: str, expr: str, *, what: str, setup_code: str 
     """Evaluate ``expr`` in the venv's Python (after ``setup_code``) and return its ``str``."""
     marker = "E2DEPTH_SETUP_RESULT="
     out = run(ctx, step, [ctx.python, "-c", f"{setup_code}\nprint({marker!r} + str({expr}))"], what=what)
-    results = [line[len(marker):] for line in out.splitlines() if line.startswith(marker)]
+    results = [line[len(marker) :] for line in out.splitlines() if line.startswith(marker)]
     if not results:
         raise SetupError(f"{what}: the venv's Python printed no result")
     return results[-1]
@@ -201,11 +225,17 @@ def step_venv(ctx: Context) -> None:
     if ctx.venv.exists():
         problem = venv_python_runs(ctx)
         if problem:
-            raise SetupError(f"existing venv {ctx.venv} is broken ({problem}); remove it (rm -rf {ctx.venv}) "
-                             "and run `make setup` again")
+            raise SetupError(
+                f"existing venv {ctx.venv} is broken ({problem}); remove it (rm -rf {ctx.venv}) "
+                "and run `make setup` again"
+            )
         return
-    run(ctx, "venv", [sys.executable, "-m", "venv", ctx.venv],
-        what=f"{sys.executable} -m venv (on Debian: apt-get install python3-venv)")
+    run(
+        ctx,
+        "venv",
+        [sys.executable, "-m", "venv", ctx.venv],
+        what=f"{sys.executable} -m venv (on Debian: apt-get install python3-venv)",
+    )
     problem = venv_python_runs(ctx)
     if problem:
         raise SetupError(f"the new venv does not work: {problem}")
@@ -230,10 +260,16 @@ def step_package(ctx: Context) -> None:
 
 def step_ament_layout(ctx: Context) -> None:
     """Mirror what colcon installs, inside the venv prefix (links into the tree, as the install is editable)."""
-    expr = (f"json.dumps(sorted(e.name for e in distribution('{PACKAGE}').entry_points "
-            "if e.group == 'console_scripts'))")
-    names = json.loads(venv_eval(ctx, "ament-layout", expr, what="reading the package's console scripts",
-                                 setup_code="import json; from importlib.metadata import distribution"))
+    expr = f"json.dumps(sorted(e.name for e in distribution('{PACKAGE}').entry_points if e.group == 'console_scripts'))"
+    names = json.loads(
+        venv_eval(
+            ctx,
+            "ament-layout",
+            expr,
+            what="reading the package's console scripts",
+            setup_code="import json; from importlib.metadata import distribution",
+        )
+    )
     bin_dir, lib_dir = ctx.venv / "bin", ctx.venv / "lib" / PACKAGE
     lib_dir.mkdir(parents=True, exist_ok=True)
     for name in names:
@@ -254,8 +290,15 @@ def step_ament_layout(ctx: Context) -> None:
             _link_files(share / entry, REPO / entry)
         elif (REPO / entry).exists():
             _link(share / entry, REPO / entry)
-    purelib = Path(venv_eval(ctx, "ament-layout", "sysconfig.get_path('purelib')", what="locating site-packages",
-                             setup_code="import sysconfig"))
+    purelib = Path(
+        venv_eval(
+            ctx,
+            "ament-layout",
+            "sysconfig.get_path('purelib')",
+            what="locating site-packages",
+            setup_code="import sysconfig",
+        )
+    )
     (purelib / PTH_NAME).write_text(PTH_LINE)
 
 
@@ -283,8 +326,13 @@ def _link(path: Path, target: Path) -> None:
 
 def step_interfaces(ctx: Context) -> None:
     for pkg in INTERFACE_PACKAGES:
-        origin = venv_eval(ctx, "interfaces", "s.origin if s else ''", what=f"looking for an installed {pkg}",
-                           setup_code=f"import importlib.util; s = importlib.util.find_spec('{pkg}')")
+        origin = venv_eval(
+            ctx,
+            "interfaces",
+            "s.origin if s else ''",
+            what=f"looking for an installed {pkg}",
+            setup_code=f"import importlib.util; s = importlib.util.find_spec('{pkg}')",
+        )
         if origin and ctx.venv.resolve() not in Path(origin).resolve().parents:
             print(f"    {pkg}: using the one already installed at {origin}")
             continue
@@ -301,8 +349,9 @@ def find_compiler() -> str | None:
     return "no " + " and no ".join(missing) + " compiler on PATH" if missing else None
 
 
-def build_interface(ctx: Context, pkg: str, source: Path | None = None, step: str = "interfaces",
-                    cmake_args: Sequence[str] = ()) -> None:
+def build_interface(
+    ctx: Context, pkg: str, source: Path | None = None, step: str = "interfaces", cmake_args: Sequence[str] = ()
+) -> None:
     """cmake + ninja + rosidl from the wheels; installs headers, libraries, Python modules into the venv.
 
     ``source`` defaults to ``msg_adapters/interfaces/<pkg>``; ``cmake_args`` are added to the configure call.
@@ -318,10 +367,27 @@ def build_interface(ctx: Context, pkg: str, source: Path | None = None, step: st
     env["AMENT_PREFIX_PATH"] = os.pathsep.join([str(ctx.venv), *prefix_path])
     env["PATH"] = os.pathsep.join([str(ctx.venv / "bin"), env.get("PATH", "")])
     cmake = ctx.venv / "bin" / "cmake"
-    run(ctx, step, [cmake, "-G", "Ninja", "-S", source, "-B", build,
-                    f"-DCMAKE_INSTALL_PREFIX={ctx.venv}", f"-DCMAKE_PREFIX_PATH={ctx.venv}",
-                    f"-DPython3_EXECUTABLE={ctx.python}", "-DBUILD_TESTING=OFF",
-                    "-DCMAKE_BUILD_TYPE=Release", *cmake_args], what=f"cmake configure of {pkg}", env=env)
+    run(
+        ctx,
+        step,
+        [
+            cmake,
+            "-G",
+            "Ninja",
+            "-S",
+            source,
+            "-B",
+            build,
+            f"-DCMAKE_INSTALL_PREFIX={ctx.venv}",
+            f"-DCMAKE_PREFIX_PATH={ctx.venv}",
+            f"-DPython3_EXECUTABLE={ctx.python}",
+            "-DBUILD_TESTING=OFF",
+            "-DCMAKE_BUILD_TYPE=Release",
+            *cmake_args,
+        ],
+        what=f"cmake configure of {pkg}",
+        env=env,
+    )
     run(ctx, step, [cmake, "--build", build], what=f"build of {pkg}", env=env)
     run(ctx, step, [cmake, "--install", build], what=f"install of {pkg}", env=env)
     print(f"    {pkg}: built and installed into {ctx.venv}")
@@ -398,8 +464,9 @@ def step_vendor(ctx: Context) -> None:
     hook.write_text(f'cmake_language(DEFER CALL include "{WHEEL_FIXUPS.as_posix()}")\n')
     for name, folder in VENDOR_INTERFACES:
         root = _extract(VENDOR_DIR / name, src / name.removesuffix(".tar.gz"))
-        build_interface(ctx, Path(folder).name, root / folder, step="vendor",
-                        cmake_args=[f"-DCMAKE_PROJECT_INCLUDE={hook}"])
+        build_interface(
+            ctx, Path(folder).name, root / folder, step="vendor", cmake_args=[f"-DCMAKE_PROJECT_INCLUDE={hook}"]
+        )
     out = run(ctx, "vendor", [ctx.venv / "bin" / "ros2", "pkg", "prefix", PACKAGE], what="ros2 pkg prefix")
     if Path(out.strip().splitlines()[-1]).resolve() != ctx.venv.resolve():
         raise SetupError(f"ros2 pkg prefix {PACKAGE} gives {out.strip()}, not {ctx.venv}")
@@ -408,8 +475,13 @@ def step_vendor(ctx: Context) -> None:
 def step_numba_cache(ctx: Context) -> None:
     """Fill numba's cache, so that no test, node or replay pays the first compile (15 to 40 s); then check it loads."""
     for args in ([], ["--check"]):
-        out = run(ctx, "numba-cache", [ctx.python, "-m", "msg_adapters.precompile", *args], cwd=REPO,
-                  what="precompiling the msg_adapters scans" + (" (reload check)" if args else ""))
+        out = run(
+            ctx,
+            "numba-cache",
+            [ctx.python, "-m", "msg_adapters.precompile", *args],
+            cwd=REPO,
+            what="precompiling the msg_adapters scans" + (" (reload check)" if args else ""),
+        )
         print(f"    {out.strip().splitlines()[-1] if out.strip() else 'no output'}")
 
 
@@ -429,11 +501,23 @@ STEPS: tuple[Step, ...] = (
     Step("ros-wheels", lambda ctx: [REPO / "scripts" / "requirements-ros.txt"], step_ros_wheels, after=("torch",)),
     Step("requirements", lambda ctx: [REPO / "requirements.txt"], step_requirements, after=("ros-wheels",)),
     # the editable finder maps the top-level packages that exist at install time: a new one reinstalls
-    Step("package", lambda ctx: [*_tree("setup.py", "setup.cfg", "pyproject.toml"), *_names("*/__init__.py")],
-         step_package, after=("requirements",)),
-    Step("ament-layout", lambda ctx: [PTH_LINE, *_tree("resource/*"), *_names(*SHARE_LINKS),
-                                      *_names(*(f"{e}/*" for e in SHARE_FILE_LINKS))],
-         step_ament_layout, after=("package",)),
+    Step(
+        "package",
+        lambda ctx: [*_tree("setup.py", "setup.cfg", "pyproject.toml"), *_names("*/__init__.py")],
+        step_package,
+        after=("requirements",),
+    ),
+    Step(
+        "ament-layout",
+        lambda ctx: [
+            PTH_LINE,
+            *_tree("resource/*"),
+            *_names(*SHARE_LINKS),
+            *_names(*(f"{e}/*" for e in SHARE_FILE_LINKS)),
+        ],
+        step_ament_layout,
+        after=("package",),
+    ),
     Step("interfaces", lambda ctx: _tree("msg_adapters/interfaces/**/*"), step_interfaces, after=("ros-wheels",)),
     Step("verify", lambda ctx: [], step_verify, after=("ament-layout", "interfaces")),
     Step("vendor", _vendor_inputs, step_vendor, after=("ros-wheels",)),
@@ -502,8 +586,11 @@ def setup(ctx: Context, only: Sequence[str] | None = None) -> int:
         except Exception as err:  # any surprise becomes one line; the traceback goes to the log
             with ctx.log(step.name).open("a") as log:
                 log.write(traceback.format_exc())
-            print(f"setup failed at step {step.name}: unexpected {type(err).__name__}: {err}\n"
-                  f"  log (with traceback): {ctx.log(step.name)}", file=sys.stderr)
+            print(
+                f"setup failed at step {step.name}: unexpected {type(err).__name__}: {err}\n"
+                f"  log (with traceback): {ctx.log(step.name)}",
+                file=sys.stderr,
+            )
             return 1
         print(f"    {step.name}: done in {time.monotonic() - start:.1f} s", flush=True)
         if ctx.venv.exists():
@@ -514,12 +601,18 @@ def setup(ctx: Context, only: Sequence[str] | None = None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter,
-                                     epilog="steps: " + ", ".join(s.name for s in STEPS))
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="steps: " + ", ".join(s.name for s in STEPS),
+    )
     parser.add_argument("--venv", type=Path, default=REPO / ".venv", help="virtual environment (default: .venv)")
-    parser.add_argument("--build-dir", type=Path, default=REPO / "build" / "setup",
-                        help="cmake build trees and logs (default: build/setup)")
+    parser.add_argument(
+        "--build-dir",
+        type=Path,
+        default=REPO / "build" / "setup",
+        help="cmake build trees and logs (default: build/setup)",
+    )
     parser.add_argument("--steps", help="comma-separated subset of steps to consider (default: all)")
     parser.add_argument("--force", action="store_true", help="ignore the stamp and run every selected step")
     args = parser.parse_args(argv)

@@ -35,9 +35,7 @@ SMALL_INPUT_RATIO = 4
 class PixelMap(Protocol):
     """Sensor pixels -> grid cells: ``(cells (N, k) flat intp, weights (N, k) or None, inside (N,) or None)``."""
 
-    def map_pixels(
-        self, x: np.ndarray, y: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]: ...
+    def map_pixels(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]: ...
 
 
 def _check_geometry(num_bins: int, width: int, height: int) -> None:

@@ -13,8 +13,20 @@ from e2depth_ros.model.shipped import CHECKPOINT_SUFFIXES
 
 MODELS = Path(__file__).resolve().parents[2] / "models"
 CARDS = sorted(p for p in MODELS.glob("*.md") if p.name != "README.md")
-REQUIRED = {"name", "file", "file_sha256", "weights_sha256", "layout", "model", "depth_encoding", "input",
-            "training", "metrics", "precision_checked", "license"}
+REQUIRED = {
+    "name",
+    "file",
+    "file_sha256",
+    "weights_sha256",
+    "layout",
+    "model",
+    "depth_encoding",
+    "input",
+    "training",
+    "metrics",
+    "precision_checked",
+    "license",
+}
 
 
 def front_matter(card: Path) -> dict:

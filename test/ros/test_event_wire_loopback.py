@@ -31,8 +31,10 @@ def _event_array() -> object:
     msg.header.frame_id = "davis_left"
     msg.height, msg.width = 260, 346
     coords = [(0, 0, True), (345, 259, False), (17, 3, True), (200, 100, False), (1, 258, True)]
-    msg.events = [dvs_msg.Event(x=x, y=y, ts=Time(sec=1_700_000_000, nanosec=123_456_789 + 1000 * i), polarity=p)
-                  for i, (x, y, p) in enumerate(coords)]
+    msg.events = [
+        dvs_msg.Event(x=x, y=y, ts=Time(sec=1_700_000_000, nanosec=123_456_789 + 1000 * i), polarity=p)
+        for i, (x, y, p) in enumerate(coords)
+    ]
     return msg
 
 

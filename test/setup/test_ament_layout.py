@@ -31,8 +31,16 @@ def bare_env(tmp_path: Path) -> dict[str, str]:
 
 
 def run_bare(argv: list[str | Path], tmp_path: Path, timeout: float = 120) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([str(a) for a in argv], env=bare_env(tmp_path), cwd=tmp_path, capture_output=True,
-                          text=True, timeout=timeout, stdin=subprocess.DEVNULL, check=False)
+    return subprocess.run(
+        [str(a) for a in argv],
+        env=bare_env(tmp_path),
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        stdin=subprocess.DEVNULL,
+        check=False,
+    )
 
 
 RESOLVE = """
@@ -59,14 +67,16 @@ def test_ament_index_resolves_from_a_bare_environment(tmp_path: Path) -> None:
     share = VENV / "share" / PACKAGE
     assert (share / "params").resolve() == REPO / "params"  # editable: the tree's files, not copies
     assert sorted(p.name for p in (share / "params").glob("*.yaml")) == sorted(
-        p.name for p in (REPO / "params").glob("*.yaml"))
+        p.name for p in (REPO / "params").glob("*.yaml")
+    )
 
 
 def test_the_venv_is_the_underlay_of_a_sourced_prefix_path(tmp_path: Path) -> None:
     env = bare_env(tmp_path) | {"AMENT_PREFIX_PATH": "/opt/ros/jazzy"}
     code = "import os; print(os.environ['AMENT_PREFIX_PATH'])"
-    proc = subprocess.run([str(VENV / "bin" / "python"), "-c", code], env=env, capture_output=True, text=True,
-                          timeout=60, check=False)
+    proc = subprocess.run(
+        [str(VENV / "bin" / "python"), "-c", code], env=env, capture_output=True, text=True, timeout=60, check=False
+    )
     assert proc.stdout.split() == [os.pathsep.join(["/opt/ros/jazzy", str(VENV)])], proc.stderr
 
 

@@ -31,14 +31,20 @@ def main(argv):
 
 def test_ctrl_c_during_a_commands_imports_is_one_line_and_exit_130(tmp_path: Path) -> None:
     (tmp_path / "slow_import.py").write_text(textwrap.dedent(SLOW_IMPORT))
-    proc = subprocess.run([sys.executable, "-c", INTERRUPTED_IMPORT.format(tmp=str(tmp_path))], capture_output=True,
-                          text=True, timeout=60, check=False)
+    proc = subprocess.run(
+        [sys.executable, "-c", INTERRUPTED_IMPORT.format(tmp=str(tmp_path))],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert proc.returncode == cli.EXIT_INTERRUPTED == 130, proc.stderr
     assert proc.stderr.strip() == "slow: interrupted", proc.stderr
 
 
-def test_each_subcommand_is_an_entry_point_of_the_dispatcher(monkeypatch: pytest.MonkeyPatch,
-                                                            capsys: pytest.CaptureFixture[str]) -> None:
+def test_each_subcommand_is_an_entry_point_of_the_dispatcher(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     from e2depth_ros.cli import depth_node, replay  # PEP 562: resolved by name, nothing imported yet
 
     assert callable(depth_node) and callable(replay)

@@ -23,11 +23,22 @@ SCRIPT = REPO / "scripts" / "setup_env.py"
 needs_venv = pytest.mark.skipif(not (VENV / "bin" / "python").exists(), reason="no .venv: run `make setup`")
 
 
-def run_setup(args: list[str | Path], *, script: Path = SCRIPT, env: dict[str, str] | None = None,
-              ) -> subprocess.CompletedProcess[str]:
+def run_setup(
+    args: list[str | Path],
+    *,
+    script: Path = SCRIPT,
+    env: dict[str, str] | None = None,
+) -> subprocess.CompletedProcess[str]:
     base = {k: v for k, v in os.environ.items() if k not in {"_ROS_WHEELS_BOOTSTRAP_COMPLETE", "CC", "CXX"}}
-    return subprocess.run([sys.executable, str(script), *map(str, args)], env=base | (env or {}),
-                          capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL, check=False)
+    return subprocess.run(
+        [sys.executable, str(script), *map(str, args)],
+        env=base | (env or {}),
+        capture_output=True,
+        text=True,
+        timeout=300,
+        stdin=subprocess.DEVNULL,
+        check=False,
+    )
 
 
 def assert_one_line_failure(proc: subprocess.CompletedProcess[str], step: str, *fragments: str) -> None:
@@ -62,9 +73,22 @@ def test_broken_venv_through_make(tmp_path: Path) -> None:
     (tmp_path / "v" / "bin").mkdir(parents=True)
     (tmp_path / "v" / "bin" / "python").symlink_to(tmp_path / "missing")
     env = {k: v for k, v in os.environ.items() if k not in {"_ROS_WHEELS_BOOTSTRAP_COMPLETE", "MAKEFLAGS"}}
-    proc = subprocess.run(["make", "--no-print-directory", "setup", f"VENV={tmp_path / 'v'}",
-                           f"SETUP_ARGS=--build-dir {tmp_path / 'build'}"], cwd=REPO, env=env, capture_output=True,
-                          text=True, timeout=120, stdin=subprocess.DEVNULL, check=False)
+    proc = subprocess.run(
+        [
+            "make",
+            "--no-print-directory",
+            "setup",
+            f"VENV={tmp_path / 'v'}",
+            f"SETUP_ARGS=--build-dir {tmp_path / 'build'}",
+        ],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        stdin=subprocess.DEVNULL,
+        check=False,
+    )
     assert proc.returncode != 0
     assert f"setup failed at step venv: existing venv {tmp_path / 'v'} is broken" in proc.stderr
     assert "Traceback" not in proc.stdout + proc.stderr
@@ -74,8 +98,10 @@ def test_broken_venv_through_make(tmp_path: Path) -> None:
 def test_missing_compiler_stops_at_step_interfaces(tmp_path: Path) -> None:
     empty_path = tmp_path / "bin"
     empty_path.mkdir()
-    proc = run_setup(["--venv", VENV, "--steps", "interfaces", "--force", "--build-dir", tmp_path / "build"],
-                     env={"PATH": str(empty_path)})
+    proc = run_setup(
+        ["--venv", VENV, "--steps", "interfaces", "--force", "--build-dir", tmp_path / "build"],
+        env={"PATH": str(empty_path)},
+    )
     assert_one_line_failure(proc, "interfaces", "no CC (cc / gcc / clang) and no CXX", "apt-get install g++")
 
 
@@ -87,10 +113,15 @@ def test_cmake_failure_stops_at_step_interfaces(tmp_path: Path) -> None:
     (copy / "e2depth_ros").mkdir()
     shutil.copy(REPO / "e2depth_ros" / "errors.py", copy / "e2depth_ros" / "errors.py")
     cmakelists = copy / "msg_adapters" / "interfaces" / "dvs_msgs" / "CMakeLists.txt"
-    cmakelists.write_text(cmakelists.read_text().replace(
-        "find_package(std_msgs REQUIRED)", "find_package(std_msgs REQUIRED)\nfind_package(no_such_pkg_e2d REQUIRED)"))
-    proc = run_setup(["--venv", VENV, "--steps", "interfaces", "--build-dir", tmp_path / "build"],
-                     script=copy / "scripts" / "setup_env.py")
+    cmakelists.write_text(
+        cmakelists.read_text().replace(
+            "find_package(std_msgs REQUIRED)", "find_package(std_msgs REQUIRED)\nfind_package(no_such_pkg_e2d REQUIRED)"
+        )
+    )
+    proc = run_setup(
+        ["--venv", VENV, "--steps", "interfaces", "--build-dir", tmp_path / "build"],
+        script=copy / "scripts" / "setup_env.py",
+    )
     assert_one_line_failure(proc, "interfaces", "cmake configure of dvs_msgs failed", "CMake Error")
     log = (tmp_path / "build" / "logs" / "interfaces.log").read_text()
     assert "no_such_pkg_e2d" in log
@@ -109,12 +140,15 @@ def _load_setup_env():  # the module under test, loaded by path as make runs it
 
 def test_failure_reason_picks_the_telling_lines() -> None:
     setup_env = _load_setup_env()
-    pip_out = ("Looking in indexes: x\nCollecting nope\nERROR: Could not find a version that satisfies the requirement"
-               " nope==9\nERROR: No matching distribution found for nope==9\n")
+    pip_out = (
+        "Looking in indexes: x\nCollecting nope\nERROR: Could not find a version that satisfies the requirement"
+        " nope==9\nERROR: No matching distribution found for nope==9\n"
+    )
     assert setup_env._reason(pip_out, "?").endswith("ERROR: No matching distribution found for nope==9")
-    cmake_out = "-- ok\nCMake Error at CMakeLists.txt:5 (find_package):\n  By not providing\n  \"Findx.cmake\"\nmore\n"
-    assert setup_env._reason(cmake_out, "?") == ('CMake Error at CMakeLists.txt:5 (find_package): By not providing '
-                                                 '"Findx.cmake" more')
+    cmake_out = '-- ok\nCMake Error at CMakeLists.txt:5 (find_package):\n  By not providing\n  "Findx.cmake"\nmore\n'
+    assert setup_env._reason(cmake_out, "?") == (
+        'CMake Error at CMakeLists.txt:5 (find_package): By not providing "Findx.cmake" more'
+    )
     assert setup_env._reason("", "no output") == "no output"
 
 
@@ -133,8 +167,10 @@ def test_interfaces_importable_from_elsewhere_are_not_built(tmp_path: Path) -> N
         (provided / pkg).mkdir(parents=True)
         (provided / pkg / "__init__.py").write_text("")
     build = tmp_path / "build"
-    proc = run_setup(["--venv", venv, "--steps", "interfaces", "--build-dir", build],
-                     env={"PYTHONPATH": str(provided), "PATH": str(tmp_path)})  # no compiler: must not be needed
+    proc = run_setup(
+        ["--venv", venv, "--steps", "interfaces", "--build-dir", build],
+        env={"PYTHONPATH": str(provided), "PATH": str(tmp_path)},
+    )  # no compiler: must not be needed
     assert proc.returncode == 0, proc.stdout + proc.stderr
     for pkg in ("dvs_msgs", "event_camera_msgs"):
         assert f"{pkg}: using the one already installed at {provided / pkg / '__init__.py'}" in proc.stdout

@@ -32,8 +32,16 @@ PRODUCTS = (
 def make_setup() -> tuple[subprocess.CompletedProcess[str], float]:
     env = {k: v for k, v in os.environ.items() if k not in {"_ROS_WHEELS_BOOTSTRAP_COMPLETE", "MAKEFLAGS"}}
     start = time.monotonic()
-    proc = subprocess.run(["make", "--no-print-directory", "setup"], cwd=REPO, env=env, capture_output=True,
-                          text=True, timeout=900, stdin=subprocess.DEVNULL, check=False)
+    proc = subprocess.run(
+        ["make", "--no-print-directory", "setup"],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+        stdin=subprocess.DEVNULL,
+        check=False,
+    )
     return proc, time.monotonic() - start
 
 
