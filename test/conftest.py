@@ -28,6 +28,11 @@ In-process torch runs on one intra-op thread in every test module (autouse): on 
 shared 2-core machine two spinning OpenMP threads were tens of times slower under load.
 Module scope, so module-scoped fixtures that train or infer get it too.
 
+At the end of a session that gave out a ``ros_env``, Fast DDS's own ``fastdds shm clean``
+removes the shared-memory files of participants that are gone: processes this suite
+killed, or that left through ``os._exit``, leave theirs in ``/dev/shm`` (hundreds after a
+day of runs). It removes only files no live process holds locked.
+
 Every test file has a unique basename (pytest runs with ``--import-mode=importlib``).
 """
 
@@ -37,8 +42,10 @@ import itertools
 import os
 import queue
 import re
+import shutil
 import signal
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -67,6 +74,7 @@ def _one_torch_thread() -> Iterator[None]:
 #: ROS 2 domain ids that map to valid UDP ports on Linux (0..101); 0 is left to interactive use
 _DOMAIN_IDS = 101
 _counter = itertools.count()
+_ros_used = False
 
 
 def _next_domain_id() -> int:
@@ -76,6 +84,8 @@ def _next_domain_id() -> int:
 @pytest.fixture
 def ros_env(tmp_path: Path) -> dict[str, str]:
     """Environment for the ROS subprocesses of one test: own domain, loopback discovery, own log dir."""
+    global _ros_used
+    _ros_used = True
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(_next_domain_id())
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -216,3 +226,17 @@ def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("ckpt") / "tiny.pth.tar"
     save_checkpoint(path, model, meta={"purpose": "tests"})
     return path
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    """Clean the Fast DDS shared-memory files of participants that no longer exist (see the module doc)."""
+    # The wheels' ``fastdds`` is a shell script that runs ``python3`` from PATH: this interpreter's first.
+    path = os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])
+    tool = shutil.which("fastdds", path=path)
+    if not _ros_used or tool is None:
+        return
+    env = {**os.environ, "PATH": path}
+    try:
+        subprocess.run([tool, "shm", "clean"], capture_output=True, timeout=60, check=False, env=env)
+    except (OSError, subprocess.TimeoutExpired):
+        return
