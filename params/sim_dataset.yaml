@@ -1,4 +1,4 @@
-# Training sets of the shipped model (davis346 + davis346_b + half + half_b + half_c + half_d, then davis346_c + half_e + davis346_e + half_g, then davis346_dusk; its last phase, 32, took every train set below at once) and its held-out val / test sets: `e2depth simulate --config params/sim_dataset.yaml --out data/sim_v2`
+# Training sets of the shipped model (davis346 + davis346_b + half + half_b + half_c + half_d, then davis346_c + half_e + davis346_e + half_g, then davis346_dusk; its last phases, 32 and 34, took every train set below at once) and its held-out val / test sets: `e2depth simulate --config params/sim_dataset.yaml --out data/sim_v2`
 # One entry per dataset, written to OUT/<name>/ with its own train/val/test split (10 % / 10 % of
 # the sequences). Keys are `e2depth simulate` options (`_` for `-`); `true` is a flag.
 # Every dataset has its own seed: sequence i of a dataset is SeedSequence([seed, i]), so two
@@ -53,7 +53,7 @@ datasets:
     lighting: random
     camera_height: [1.0, 2.4]
     variety: true
-  # 24 more of the same, first trained on in phase 6 of e2depth_sim_v4 (models/e2depth_sim_v7.md)
+  # 24 more of the same, first trained on in phase 6 of e2depth_sim_v4 (models/e2depth_sim_v8.md)
   half_c:
     seed: 2031
     sequences: 24
