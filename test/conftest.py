@@ -230,10 +230,12 @@ def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def pytest_sessionfinish(session: pytest.Session) -> None:
     """Clean the Fast DDS shared-memory files of participants that no longer exist (see the module doc)."""
+    if not _ros_used:
+        return
     # The wheels' ``fastdds`` is a shell script that runs ``python3`` from PATH: this interpreter's first.
     path = os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])
     tool = shutil.which("fastdds", path=path)
-    if not _ros_used or tool is None:
+    if tool is None:
         return
     env = {**os.environ, "PATH": path}
     try:
