@@ -226,6 +226,43 @@ datasets:
     variety: 2
     contrast_range: [0.08, 0.6]
     split: train
+  # phase 35: fresh scenes of the recipe's own mix, none of them seen by e2depth_sim_v8, for a short
+  # fine-tune from it (a session that started without the 166 training sequences, whose rendering takes
+  # about two hours on 2 cores): mostly the DAVIS346 geometry, with half-resolution scenes so that the
+  # 173 x 130 tests do not lose what phase 14 lost when it fine-tuned on one geometry
+  davis346_g:
+    seed: 2066
+    sequences: 12
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: train
+  davis346_h:
+    seed: 2067
+    sequences: 8
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: train
+  half_h:
+    seed: 2068
+    sequences: 12
+    seconds: 8
+    width: 173
+    height: 130
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: train
   # held-out test sequences at the DAVIS346 geometry, one per lighting condition, as mcap bags for
   # `e2depth replay` (each is a one-sequence dataset: its single sequence sits in train/)
   test346_day:
