@@ -20,6 +20,12 @@ the edges of a moving scene are not):
   its events stay edges (structured share ~0.9 on the simulator against 0.15-0.5 in stops),
   so it steps, and its level becomes the new reference.
 
+A sensor or simulator without noise breaks the second test: in its stops the only events are
+those of what moves, edges all of them (share ~1).  So a window whose structured rate is below
+``deep_ratio`` times the level (0.1: a tenth) is quiet whatever its share.  On the recipe's
+val346 sequences no moving window fell that low with edges (one of 1522 with noise, none of 420
+without), while about half of the noise-free stop windows that the second test steps did.
+
 A hold ends at the first window that is not quiet, or after ``max_hold_s`` of event time,
 after which the network steps on a fresh reference.
 """
@@ -78,11 +84,13 @@ class HoldConfig:
     """``ratio`` of the recent motion level and ``max_fraction`` of structured events; see the module docstring.
 
     The defaults were chosen on the 18 val346 sequences of the simulator recipe (ratio 0.15-0.5,
-    max_fraction 0.6-1.0 tried; the card of the shipped model has the numbers), never on its tests.
+    max_fraction 0.6-1.0 tried; the card of the shipped model has the numbers), never on its tests;
+    ``deep_ratio`` (0 = off; 0.1, 0.15, 0.2 tried) on those and on six of them rendered without noise.
     """
 
     ratio: float = 0.35
     max_fraction: float = 0.7
+    deep_ratio: float = 0.1
     history: int = 40
     min_history: int = 5
     max_hold_s: float = 30.0
@@ -90,6 +98,9 @@ class HoldConfig:
     def __post_init__(self) -> None:
         if not 0.0 < self.ratio < 1.0:
             msg = f"standstill hold ratio must be in (0, 1), got {self.ratio}"
+            raise ConfigError(msg)
+        if not 0.0 <= self.deep_ratio <= self.ratio:
+            msg = f"standstill hold deep_ratio must be in [0, ratio = {self.ratio}], got {self.deep_ratio}"
             raise ConfigError(msg)
         if not 0.0 < self.max_fraction <= 1.0:
             msg = f"standstill hold max_fraction must be in (0, 1], got {self.max_fraction}"
@@ -123,7 +134,9 @@ class StandstillHold:
         cfg = self.config
         if len(self._levels) >= cfg.min_history:
             reference = float(np.median(self._levels))
-            quiet = activity.rate < cfg.ratio * reference and activity.fraction < cfg.max_fraction
+            quiet = activity.rate < cfg.ratio * reference and (
+                activity.fraction < cfg.max_fraction or activity.rate < cfg.deep_ratio * reference
+            )
             if quiet and self._held_ns + duration_ns <= cfg.max_hold_s * 1e9:
                 self._held_ns += duration_ns
                 return True

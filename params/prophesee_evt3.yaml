@@ -26,6 +26,7 @@ depth_node:
     standstill_hold: true            # camera stopped (events fall to noise): repeat the last depth, keep the state
     standstill_hold_ratio: 0.35      # quiet: structured events below this share of the recent level ...
     standstill_hold_max_fraction: 0.7  # ... and under this share of the window's events (docs/node.md)
+    standstill_hold_deep_ratio: 0.1  # ... or below this share of the level, whatever the share (no-noise sensors)
     standstill_hold_max_s: 30.0
     ground_camera_height_m: 0.0      # camera height above a flat ground (m): fixes the depth's scale; 0 = off
     ground_camera_pitch_deg: 0.0     # optical axis above the horizon (deg; tilted down < 0)

@@ -31,6 +31,12 @@ def add_runtime_arguments(parser: argparse.ArgumentParser) -> None:
     hold.add_argument(
         "--hold-max-fraction", type=float, default=defaults.max_fraction, help="share of structured events"
     )
+    hold.add_argument(
+        "--hold-deep-ratio",
+        type=float,
+        default=defaults.deep_ratio,
+        help="below this share of the motion level a window is quiet whatever its structured share",
+    )
     hold.add_argument("--hold-max-s", type=float, default=defaults.max_hold_s, help="longest hold in seconds")
     ground = parser.add_argument_group("ground scale (as the node's ground_camera_* parameters)")
     ground.add_argument(
@@ -57,7 +63,12 @@ def hold_config(args: argparse.Namespace) -> HoldConfig | None:
     """
     if args.standstill_hold == "off":
         return None
-    return HoldConfig(ratio=args.hold_ratio, max_fraction=args.hold_max_fraction, max_hold_s=args.hold_max_s)
+    return HoldConfig(
+        ratio=args.hold_ratio,
+        max_fraction=args.hold_max_fraction,
+        deep_ratio=args.hold_deep_ratio,
+        max_hold_s=args.hold_max_s,
+    )
 
 
 def ground_config(args: argparse.Namespace) -> GroundScaleConfig | None:

@@ -131,6 +131,13 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         high=1.0,
     ),
     ParamSpec(
+        "standstill_hold_deep_ratio",
+        HOLD_DEFAULTS.deep_ratio,
+        "below this share of the recent rate a window is quiet whatever its neighbour events (no-noise sensors)",
+        low=0.0,
+        high=0.999,
+    ),
+    ParamSpec(
         "standstill_hold_max_s", HOLD_DEFAULTS.max_hold_s, "longest hold (s) before stepping again", low=0.05, high=1e6
     ),
     ParamSpec(
@@ -214,6 +221,7 @@ class NodeConfig:
     standstill_hold: bool
     standstill_hold_ratio: float
     standstill_hold_max_fraction: float
+    standstill_hold_deep_ratio: float
     standstill_hold_max_s: float
     ground_camera_height_m: float
     ground_camera_pitch_deg: float
@@ -254,6 +262,7 @@ class NodeConfig:
         return HoldConfig(
             ratio=self.standstill_hold_ratio,
             max_fraction=self.standstill_hold_max_fraction,
+            deep_ratio=self.standstill_hold_deep_ratio,
             max_hold_s=self.standstill_hold_max_s,
         )
 
@@ -326,6 +335,12 @@ def _check_consistency(cfg: NodeConfig) -> None:
         raise ConfigError(msg)
     if not cfg.events_topic:
         msg = "parameter events_topic must not be empty"
+        raise ConfigError(msg)
+    if cfg.standstill_hold_deep_ratio > cfg.standstill_hold_ratio:
+        msg = (
+            f"parameter standstill_hold_deep_ratio = {cfg.standstill_hold_deep_ratio} must not exceed "
+            f"standstill_hold_ratio = {cfg.standstill_hold_ratio}"
+        )
         raise ConfigError(msg)
 
 

@@ -53,6 +53,8 @@ def test_standstill_hold_is_on_by_default_and_configurable(make_node):
     assert read_config(make_node()).hold == HoldConfig()
     cfg = read_config(make_node("-p", "standstill_hold_ratio:=0.1", "-p", "standstill_hold_max_s:=5"))
     assert cfg.hold == HoldConfig(ratio=0.1, max_hold_s=5.0)
+    cfg = read_config(make_node("-p", "standstill_hold_deep_ratio:=0.0"))
+    assert cfg.hold == HoldConfig(deep_ratio=0.0)
     assert read_config(make_node("-p", "standstill_hold:=false")).hold is None
 
 
@@ -78,6 +80,7 @@ def test_integer_on_the_command_line_is_accepted_for_a_float(make_node):
         ("max_range_m:=1.5", "min_range_m = 0.0 and max_range_m = 1.5: empty valid range"),
         ("events_topic:=''", "events_topic must not be empty"),
         ("standstill_hold_ratio:=1.0", r"parameter standstill_hold_ratio = 1.0 is outside \[0.001, 0.999\]"),
+        ("standstill_hold_deep_ratio:=0.5", "deep_ratio = 0.5 must not exceed standstill_hold_ratio = 0.35"),
     ],
 )
 def test_bad_values_name_the_parameter_and_value(make_node, arg, match):

@@ -65,11 +65,21 @@ def test_a_drop_below_the_ratio_of_recent_motion_holds_until_motion_returns():
 
 
 def test_a_drop_of_structured_events_that_stay_edges_steps_and_resets_the_level():
-    hold = _Rates(HoldConfig(ratio=0.25, max_fraction=0.6, history=5, min_history=5))
+    hold = _Rates(HoldConfig(ratio=0.25, max_fraction=0.6, deep_ratio=0.05, history=5, min_history=5))
     assert hold.run([10.0] * 5) == [False] * 5
     assert hold.run([1.0] * 3, fraction=0.9) == [False] * 3  # a plain stretch of road: still edges
     assert hold.run([1.0, 1.0]) == [False, False]  # median of 10, 10, 1, 1, 1 is 1 now: not a drop
     assert hold.run([0.2]) == [True]
+
+
+def test_a_deep_drop_holds_even_when_the_events_left_are_edges():
+    # a sensor without noise: in a stop only a passing car sends events, every one with a neighbour
+    hold = _Rates(HoldConfig(ratio=0.35, max_fraction=0.7, deep_ratio=0.1, history=10, min_history=5))
+    assert hold.run([2.0] * 5) == [False] * 5
+    assert hold.run([0.15, 0.05, 0.0], fraction=1.0) == [True] * 3  # below 0.1 x 2.0: quiet
+    assert hold.run([0.3], fraction=1.0) == [False]  # 0.15 of the level with edges: a plain stretch, steps
+    off = _Rates(HoldConfig(ratio=0.35, max_fraction=0.7, deep_ratio=0.0, history=10, min_history=5))
+    assert off.run([2.0] * 5 + [0.05, 0.05], fraction=1.0) == [False] * 7  # without it, edges always step
 
 
 def test_a_slow_decline_keeps_stepping_and_a_hold_ends_after_max_hold_s():
@@ -87,6 +97,8 @@ def test_bad_hold_settings_are_refused():
         ({"history": 3, "min_history": 5}, "min_history"),
         ({"max_hold_s": 0.0}, "max_hold_s"),
         ({"max_fraction": 0.0}, "max_fraction"),
+        ({"deep_ratio": -0.1}, "deep_ratio"),
+        ({"ratio": 0.2, "deep_ratio": 0.3}, "deep_ratio"),
     ):
         with pytest.raises(ConfigError, match=match):
             HoldConfig(**kwargs)
