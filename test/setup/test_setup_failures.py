@@ -67,28 +67,12 @@ def test_broken_venv_stops_at_step_venv(tmp_path: Path, breakage: str) -> None:
     assert_one_line_failure(proc, "venv", "is broken", "rm -rf")
 
 
-def test_broken_venv_through_make(tmp_path: Path) -> None:
+def test_broken_venv_through_make(tmp_path: Path, run_make_setup) -> None:
     if shutil.which("make") is None:
         pytest.skip("no make on PATH")
     (tmp_path / "v" / "bin").mkdir(parents=True)
     (tmp_path / "v" / "bin" / "python").symlink_to(tmp_path / "missing")
-    env = {k: v for k, v in os.environ.items() if k not in {"_ROS_WHEELS_BOOTSTRAP_COMPLETE", "MAKEFLAGS"}}
-    proc = subprocess.run(
-        [
-            "make",
-            "--no-print-directory",
-            "setup",
-            f"VENV={tmp_path / 'v'}",
-            f"SETUP_ARGS=--build-dir {tmp_path / 'build'}",
-        ],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        stdin=subprocess.DEVNULL,
-        check=False,
-    )
+    proc = run_make_setup(f"VENV={tmp_path / 'v'}", f"SETUP_ARGS=--build-dir {tmp_path / 'build'}", timeout=120)
     assert proc.returncode != 0
     assert f"setup failed at step venv: existing venv {tmp_path / 'v'} is broken" in proc.stderr
     assert "Traceback" not in proc.stdout + proc.stderr

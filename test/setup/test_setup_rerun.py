@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 import time
@@ -29,23 +28,12 @@ PRODUCTS = (
 )
 
 
-def make_setup() -> tuple[subprocess.CompletedProcess[str], float]:
-    env = {k: v for k, v in os.environ.items() if k not in {"_ROS_WHEELS_BOOTSTRAP_COMPLETE", "MAKEFLAGS"}}
-    start = time.monotonic()
-    proc = subprocess.run(
-        ["make", "--no-print-directory", "setup"],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=900,
-        stdin=subprocess.DEVNULL,
-        check=False,
-    )
-    return proc, time.monotonic() - start
+def test_second_make_setup_does_nothing(record_property, run_make_setup) -> None:
+    def make_setup() -> tuple[subprocess.CompletedProcess[str], float]:
+        start = time.monotonic()
+        proc = run_make_setup(timeout=900)
+        return proc, time.monotonic() - start
 
-
-def test_second_make_setup_does_nothing(record_property) -> None:
     first, first_s = make_setup()
     assert first.returncode == 0, first.stdout + first.stderr
     before = {p: p.stat().st_mtime_ns for p in PRODUCTS}
