@@ -1,4 +1,4 @@
-# Training sets of the shipped model (davis346 + davis346_b + half + half_b + half_c + half_d, then davis346_c + half_e + davis346_e + half_g, then davis346_dusk; its last phases, 32 and 34, took every train set below at once) and its held-out val / test sets: `e2depth simulate --config params/sim_dataset.yaml --out data/sim_v2`
+# Training sets of the shipped model (davis346 + davis346_b + half + half_b + half_c + half_d, then davis346_c + half_e + davis346_e + half_g, then davis346_dusk; its phases 32 and 34 took the 15 older train sets at once, and phase 36, half of the shipped mean, the seven from davis346_g on) and its held-out val / test sets: `e2depth simulate --config params/sim_dataset.yaml --out data/sim_v2`
 # One entry per dataset, written to OUT/<name>/ with its own train/val/test split (10 % / 10 % of
 # the sequences). Keys are `e2depth simulate` options (`_` for `-`); `true` is a flag.
 # Every dataset has its own seed: sequence i of a dataset is SeedSequence([seed, i]), so two
@@ -53,7 +53,7 @@ datasets:
     lighting: random
     camera_height: [1.0, 2.4]
     variety: true
-  # 24 more of the same, first trained on in phase 6 of e2depth_sim_v4 (models/e2depth_sim_v8.md)
+  # 24 more of the same, first trained on in phase 6 of e2depth_sim_v4 (models/e2depth_sim_v9.md)
   half_c:
     seed: 2031
     sequences: 24
@@ -262,6 +262,56 @@ datasets:
     lighting: random
     camera_height: [1.0, 2.4]
     variety: 2
+    split: train
+  # phase 36: more fresh scenes for a cycle on fresh data only (with phase 35's 32), so that its depth
+  # distribution is the recipe's and not one small draw's; a third of the new ones without sensor noise (no shot
+  # noise, leak or refractory period), because an unseen sensor or generator may be that clean, and
+  # no training set had been (the noise-free night tests scored better than the noisy ones even so)
+  davis346_i:
+    seed: 2069
+    sequences: 24
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: train
+  davis346_nn:
+    seed: 2070
+    sequences: 12
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    no_noise: true
+    split: train
+  half_i:
+    seed: 2071
+    sequences: 16
+    seconds: 8
+    width: 173
+    height: 130
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: train
+  half_nn:
+    seed: 2072
+    sequences: 8
+    seconds: 8
+    width: 173
+    height: 130
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    no_noise: true
     split: train
   # held-out test sequences at the DAVIS346 geometry, one per lighting condition, as mcap bags for
   # `e2depth replay` (each is a one-sequence dataset: its single sequence sits in train/)
