@@ -313,6 +313,54 @@ datasets:
     variety: 2
     no_noise: true
     split: train
+  # phase 38: a third fresh set (80 sequences, seeds 2073-2076) for a cycle from e2depth_sim_v9 and its mean
+  # with v9; a model averaged with its own fine-tune gains from scenes its init has not seen
+  davis346_j:
+    seed: 2073
+    sequences: 32
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: train
+  davis346_jn:
+    seed: 2074
+    sequences: 12
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    no_noise: true
+    split: train
+  half_j:
+    seed: 2075
+    sequences: 24
+    seconds: 8
+    width: 173
+    height: 130
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: train
+  half_jn:
+    seed: 2076
+    sequences: 12
+    seconds: 8
+    width: 173
+    height: 130
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    no_noise: true
+    split: train
   # held-out test sequences at the DAVIS346 geometry, one per lighting condition, as mcap bags for
   # `e2depth replay` (each is a one-sequence dataset: its single sequence sits in train/)
   test346_day:
