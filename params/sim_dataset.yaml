@@ -314,7 +314,7 @@ datasets:
     no_noise: true
     split: train
   # phase 38: a third fresh set (80 sequences, seeds 2073-2076) for a cycle from e2depth_sim_v9 and its mean
-  # with v9; a model averaged with its own fine-tune gains from scenes its init has not seen
+  # with v9, as phase 36 did from v8; that mean tied v9 on the tests and was not shipped (models/e2depth_sim_v9.md)
   davis346_j:
     seed: 2073
     sequences: 32
