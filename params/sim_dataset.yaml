@@ -1,4 +1,4 @@
-# Training sets of the shipped model (davis346 + davis346_b + half + half_b + half_c + half_d, then davis346_c + half_e + davis346_e + half_g, then davis346_dusk; its phases 32 and 34 took the 15 older train sets at once, and phase 36, half of the shipped mean, the seven from davis346_g on) and its held-out val / test sets: `e2depth simulate --config params/sim_dataset.yaml --out data/sim_v2`
+# Training sets of the shipped model (davis346 + davis346_b + half + half_b + half_c + half_d, then davis346_c + half_e + davis346_e + half_g, then davis346_dusk; its phases 32 and 34 took the 15 older train sets at once, and phase 36, half of the shipped mean, the seven from davis346_g to half_nn) and its held-out val / test sets: `e2depth simulate --config params/sim_dataset.yaml --out data/sim_v2`
 # One entry per dataset, written to OUT/<name>/ with its own train/val/test split (10 % / 10 % of
 # the sequences). Keys are `e2depth simulate` options (`_` for `-`); `true` is a flag.
 # Every dataset has its own seed: sequence i of a dataset is SeedSequence([seed, i]), so two
