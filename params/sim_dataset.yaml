@@ -361,6 +361,54 @@ datasets:
     variety: 2
     no_noise: true
     split: train
+  # phase 39: 184 short (2 s) sequences, seeds 2077-2080, for more drawn camera heights and scenes per rendered
+  # second; its mean with v9 gained abs_rel on the tests but lost delta1, and was not shipped (models/e2depth_sim_v9.md)
+  davis346_k:
+    seed: 2077
+    sequences: 80
+    seconds: 2
+    width: 346
+    height: 260
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: train
+  davis346_kn:
+    seed: 2078
+    sequences: 24
+    seconds: 2
+    width: 346
+    height: 260
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    no_noise: true
+    split: train
+  half_k:
+    seed: 2079
+    sequences: 56
+    seconds: 2
+    width: 173
+    height: 130
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: train
+  half_kn:
+    seed: 2080
+    sequences: 24
+    seconds: 2
+    width: 173
+    height: 130
+    layout: random
+    lighting: random
+    camera_height: [1.0, 2.4]
+    variety: 2
+    no_noise: true
+    split: train
   # held-out test sequences at the DAVIS346 geometry, one per lighting condition, as mcap bags for
   # `e2depth replay` (each is a one-sequence dataset: its single sequence sits in train/)
   test346_day:
