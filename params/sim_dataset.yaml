@@ -615,6 +615,44 @@ datasets:
     camera_height: [1.0, 2.4]
     variety: 2
     split: val
+  # sequences 6-13 of the val346 seeds (42 with the 18 above): phases 38 and 39 showed that 18 cannot separate
+  # candidates whose test scores differ by 0.01, or by abs_rel against delta1
+  val346_day_c:
+    seed: 2050
+    first_index: 6
+    sequences: 8
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: day
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: val
+  val346_dusk_c:
+    seed: 2051
+    first_index: 6
+    sequences: 8
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: dusk
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: val
+  val346_night_c:
+    seed: 2052
+    first_index: 6
+    sequences: 8
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: night
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: val
   # the test sequence of `half` (index 11) rendered again at 346 x 260: the same scene, trajectory and
   # lighting with twice the focal length (f is drawn as U(190, 230) x width / 346): checks that the
   # canonical camera makes the depth independent of the sensor's pixel scale
