@@ -615,8 +615,8 @@ datasets:
     camera_height: [1.0, 2.4]
     variety: 2
     split: val
-  # sequences 6-13 of the val346 seeds (42 with the 18 above): phases 38 and 39 showed that 18 cannot separate
-  # candidates whose test scores differ by 0.01, or by abs_rel against delta1
+  # sequences 6-13 of the val346 seeds (42 with the 18 above): in phases 38 and 39 the 18 could not separate
+  # candidates whose test scores differ by 0.01, or whose abs_rel and delta1 disagree
   val346_day_c:
     seed: 2050
     first_index: 6
