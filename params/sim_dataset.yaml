@@ -541,6 +541,75 @@ datasets:
     variety: 2
     split: test
     format: both
+  # the gate of phase 40 (models/e2depth_sim_v9.md): 12 fresh DAVIS346 tests per lighting condition and
+  # 4 at 173 x 130, as shards: on the 19 tests above, the delta1 difference of two models in one lighting
+  # condition has a standard error of 0.01-0.02, and those tests had gated every earlier candidate
+  test346x12_day:
+    seed: 3111
+    sequences: 12
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: day
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: test
+  test346x12_dusk:
+    seed: 3112
+    sequences: 12
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: dusk
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: test
+  test346x12_night:
+    seed: 3113
+    sequences: 12
+    seconds: 6
+    width: 346
+    height: 260
+    layout: random
+    lighting: night
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: test
+  test173x4_day:
+    seed: 3121
+    sequences: 4
+    seconds: 6
+    width: 173
+    height: 130
+    layout: random
+    lighting: day
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: test
+  test173x4_dusk:
+    seed: 3122
+    sequences: 4
+    seconds: 6
+    width: 173
+    height: 130
+    layout: random
+    lighting: dusk
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: test
+  test173x4_night:
+    seed: 3123
+    sequences: 4
+    seconds: 6
+    width: 173
+    height: 130
+    layout: random
+    lighting: night
+    camera_height: [1.0, 2.4]
+    variety: 2
+    split: test
   # validation at the DAVIS346 geometry, two widened-world sequences per lighting condition, as
   # shards (`e2depth evaluate` reads them): the 173 x 130 val sets misjudged night at 346 x 260 twice,
   # so the next selection rule scores these too
