@@ -543,7 +543,7 @@ datasets:
     format: both
   # the gate of phase 40 (models/e2depth_sim_v9.md): 12 fresh DAVIS346 tests per lighting condition and
   # 4 at 173 x 130, as shards: on the 19 tests above, the delta1 difference of two models in one lighting
-  # condition has a standard error of 0.01-0.02, and those tests had gated every earlier candidate
+  # condition has a standard error of 0.008-0.024, and those tests had gated every earlier candidate
   test346x12_day:
     seed: 3111
     sequences: 12
