@@ -13,6 +13,7 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
   <!-- depth_lifecycle_node (rclpy.lifecycle) and launch/depth.launch.py -->
   <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>launch</exec_depend>

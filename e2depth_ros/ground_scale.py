@@ -48,7 +48,10 @@ from e2depth_ros.errors import ConfigError
 if TYPE_CHECKING:
     from e2depth_ros.depth_encoding import DepthEncoding
 
-__all__ = ["GroundScale", "GroundScaleConfig"]
+__all__ = ["MAX_PITCH_DEG", "GroundScale", "GroundScaleConfig"]
+
+#: beyond it the bottom rows may not see the ground, or the horizon leaves the image
+MAX_PITCH_DEG = 45.0
 
 
 @dataclass(frozen=True)
@@ -107,8 +110,8 @@ class GroundScaleConfig:
             if not (math.isfinite(value) and lo < value <= hi):
                 msg = f"ground scale: {name} must be in ({lo}, {hi}], got {value}"
                 raise ConfigError(msg)
-        if not (math.isfinite(self.pitch_deg) and abs(self.pitch_deg) < 45.0):
-            msg = f"ground scale: pitch_deg must be within (-45, 45) degrees, got {self.pitch_deg}"
+        if not (math.isfinite(self.pitch_deg) and abs(self.pitch_deg) < MAX_PITCH_DEG):
+            msg = f"ground scale: pitch_deg must be within +-{MAX_PITCH_DEG:g} degrees, got {self.pitch_deg}"
             raise ConfigError(msg)
         if self.history < 1:
             msg = f"ground scale: history must be >= 1 window, got {self.history}"

@@ -19,7 +19,8 @@ An optional :class:`~e2depth_ros.ground_scale.GroundScale` stage, built from ``g
 settings (the camera's mounting height), rescales every depth image to the flat ground's
 geometry and bounds it by the street's (nothing below the horizon beyond the road, depth not
 falling up a column); it needs the input focal length, and takes the horizon row from the
-camera's cy where one is set (:meth:`set_principal_row`).
+camera's cy where one is set (:meth:`set_principal_row`).  Its mounting may arrive or change
+while the stream runs (:meth:`set_ground`, from the robot's transforms).
 
 Call-order contract: ``ingest`` (and ``ingest_batch``, ``flush``, ``request_reset``,
 ``drop``) from one thread; ``infer`` from one (possibly other) thread, on windows
@@ -192,6 +193,7 @@ class DepthPipeline:
         self._ground = GroundScale(ground) if ground is not None else None
         if ground is not None:
             log.info("%s", ground.describe())
+        self._ground_next: tuple[GroundScaleConfig | None] | None = None  # set_ground's, for the next window
         self._ground_warned = False
         self._principal_row: tuple[float, int] | None = None  # (cy px, calibrated image height; 0 unknown)
         self._row_warned = False
@@ -264,6 +266,12 @@ class DepthPipeline:
         """
         with self._lock:
             self._camera_setup = self._camera_setup.with_input(focal_px, source)
+
+    def set_ground(self, ground: GroundScaleConfig | None) -> None:
+        """New ground scale settings (None: off) from the next inferred window on: a fresh scale, unless they
+        equal the ones in use, which keep their history."""
+        with self._lock:
+            self._ground_next = (ground,)
 
     def set_principal_row(self, cy: float | None, image_height: int = 0) -> None:
         """The events' camera cy in px (a CameraInfo's ``k[5]``): the ground scale's horizon row.
@@ -352,7 +360,9 @@ class DepthPipeline:
         width = self._size[0] or window.events.width
         height = self._size[1] or window.events.height
         with self._lock:
-            setup = self._camera_setup
+            setup, ground_next, self._ground_next = self._camera_setup, self._ground_next, None
+        if ground_next is not None:
+            self._switch_ground(ground_next[0])
         key = (width, height, setup)
         if self._builder is None or self._grid_key != key:
             if self._builder is not None and reason is None:
@@ -426,6 +436,16 @@ class DepthPipeline:
             frame_id=window.events.frame_id,
             extras=extras,
         )
+
+    def _switch_ground(self, ground: GroundScaleConfig | None) -> None:
+        """Inference thread: replace the ground scale stage between two windows (the same settings: keep it)."""
+        if ground == (self._ground.config if self._ground is not None else None):
+            return
+        self._ground = GroundScale(ground) if ground is not None else None
+        log.info("%s", ground.describe() if ground is not None else "ground scale: off")
+        if ground is None:
+            with self._lock:
+                self._counters.ground_scale = 1.0
 
     def _update_ground(self, depth_m: np.ndarray, setup: CameraSetup, principal_row: float | None) -> None:
         """Feed one stepped depth image to the ground scale; without a focal length it cannot, and says so once."""

@@ -42,6 +42,8 @@ ARGUMENTS = (
     ("checkpoint", "", "E2Depth checkpoint; empty = the params file's (or the shipped model)"),
     ("camera_height_m", "", "camera height above a flat ground (m) for the ground scale; empty = the params file's"),
     ("camera_pitch_deg", "", "optical axis above the horizon (deg, down < 0); empty = the params file's"),
+    ("ground_frame", "", "frame on the flat ground (z up, e.g. base_footprint): the camera's mounting from "
+                         "/tf_static instead of the params file's height and pitch; empty = the params file's"),
     ("use_sim_time", "false", "use /clock (bag playback with --clock)"),
     ("lifecycle", "false", "true: run the managed depth_lifecycle_node instead of depth_node"),
     ("autostart", "true", "lifecycle only: configure and activate the node at launch"),
@@ -81,6 +83,8 @@ def _nodes(context: LaunchContext) -> list:
     for name in ("events_topic", "checkpoint"):
         if arg[name]:
             params[name] = arg[name]
+    if arg["ground_frame"]:  # replaces the file's mounting; with camera_height_m too, the node refuses both
+        params.update(ground_frame=arg["ground_frame"], ground_camera_height_m=0.0, ground_camera_pitch_deg=0.0)
     for name, param in (("camera_height_m", "ground_camera_height_m"), ("camera_pitch_deg", "ground_camera_pitch_deg")):
         if arg[name]:
             params[param] = _number(name, arg[name])

@@ -30,6 +30,7 @@ depth_node:
     ground_camera_height_m: 0.0      # camera height above a flat ground (m): fixes the depth's scale; 0 = off
     ground_camera_pitch_deg: 0.0     # optical axis above the horizon (deg; tilted down < 0)
     ground_monotone_columns: true    # with a height: near depth never falls going up a column (off under overhangs)
+    ground_frame: ""                 # e.g. base_footprint: height and pitch from /tf_static (leave the two above at 0)
     publish_color: true
     stats_period_s: 5.0
     # canonical camera (docs/camera.md): the network runs in the shipped model's training camera

@@ -43,7 +43,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 TORCH_REQUIREMENT = "torch==2.13.0"
 PACKAGE = "e2depth_ros"
-INTERFACE_PACKAGES = ("dvs_msgs", "event_camera_msgs")
+#: built from msg_adapters/interfaces/<name> where not importable; tf2_msgs (TFMessage only, for the
+#: ``ground_frame`` mounting from /tf_static) has no PyPI wheel, and its COLCON_IGNORE keeps it out of workspaces
+INTERFACE_PACKAGES = ("dvs_msgs", "event_camera_msgs", "tf2_msgs")
 #: executable kept on the venv's PATH; every other console script of the package moves to lib/e2depth_ros
 PATH_EXECUTABLE = "e2depth"
 STAMP_NAME = ".e2depth_setup.json"
@@ -394,9 +396,9 @@ def build_interface(
 
 
 VERIFY_CODE = """
-import rclpy, dvs_msgs.msg, event_camera_msgs.msg, sensor_msgs.msg
+import rclpy, dvs_msgs.msg, event_camera_msgs.msg, sensor_msgs.msg, tf2_msgs.msg
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
-for name in ("e2depth_ros", "dvs_msgs", "event_camera_msgs"):
+for name in ("e2depth_ros", "dvs_msgs", "event_camera_msgs", "tf2_msgs"):
     get_package_share_directory(name)
 print(get_package_prefix("e2depth_ros"))
 """

@@ -57,11 +57,13 @@ from e2depth_ros.node.parameters import (
 from e2depth_ros.node.point_cloud import Intrinsics, Unprojector, event_counts, point_cloud2
 from e2depth_ros.node.qos import events_qos, output_qos
 from e2depth_ros.node.stats import Timings, diagnostic_status, log_line, stats_dict, stats_json
+from e2depth_ros.node.tf_mounting import REFUSED, TF_STATIC_TOPIC, TfMounting, tf_message_class, tf_static_qos
 from e2depth_ros.pipeline import DepthPipeline
 from e2depth_ros.types import Window
 
 if TYPE_CHECKING:
     from rclpy.node import Node
+    from tf2_msgs.msg import TFMessage
 
     from e2depth_ros.model import DepthEstimator
     from e2depth_ros.node.model_loading import ModelIdentity
@@ -130,6 +132,7 @@ class DepthCore:
         self._points_pub = None
         self._unprojector = Unprojector()
         self._points_buffer = None
+        self._tf_mounting: TfMounting | None = None
         self._started = time.monotonic()
         self._reset_counters()
         declare_parameters(self, read_only=None if read_only else False)
@@ -160,10 +163,11 @@ class DepthCore:
         """Validate, load, warm up, then create the outputs; on any error nothing is kept (E2DepthError)."""
         cfg = read_config(self)
         info = load_camera_info(cfg.camera_info_file) if cfg.camera_info_file else None
-        if info is not None and cfg.ground is not None:
+        if info is not None and cfg.ground_enabled:
             principal_row_from_camera_matrix(info.k, info.height)  # a bad cy fails here, not at every window
         if cfg.events_type != "auto":
             message_class(cfg.events_type)  # fail now when the interface package is missing
+        tf_message = tf_message_class() if cfg.ground_frame else None
         estimator, identity = load_model(cfg, self.get_logger())
         setup = camera_setup(cfg, estimator, info, "camera_info_file")
         self.get_logger().info(setup.status())
@@ -201,6 +205,14 @@ class DepthCore:
                 self.create_subscription(CameraInfo, cfg.camera_info_topic, self._on_camera_info, events_qos(depth=1))
             )
         made.append(self.create_service(Trigger, "~/reset", self._on_reset))
+        self._tf_mounting = None
+        if tf_message is not None:
+            self._tf_mounting = TfMounting(cfg.ground_frame, cfg.frame_id, monotone_columns=cfg.ground_monotone_columns)
+            made.append(self.create_subscription(tf_message, TF_STATIC_TOPIC, self._on_tf_static, tf_static_qos()))
+            self.get_logger().info(
+                f"ground scale: its mounting comes from {self.resolve_topic_name(TF_STATIC_TOPIC)}, "
+                f"{cfg.ground_frame} -> {cfg.frame_id or 'the events frame_id'}; off until they connect"
+            )
         if cfg.stats_period_s != self._stats_period_s:
             self.destroy_timer(self._stats_timer)
             self._stats_period_s = cfg.stats_period_s
@@ -252,6 +264,7 @@ class DepthCore:
             _destroy(self, entity)
         self._configured_entities = []
         self._points_pub = self._info_pub = None
+        self._tf_mounting = None
         device = self._cfg.device if self._cfg is not None else "cpu"
         self._pipeline = self._estimator = self._model = self._camera_setup = self._cfg = None
         self._events_type = ""
@@ -277,7 +290,7 @@ class DepthCore:
                 event_mask=cfg.mask_no_events,
                 camera=self._camera_setup,
                 hold=cfg.hold,
-                ground=cfg.ground,
+                ground=cfg.ground if self._tf_mounting is None else self._tf_mounting.config,
             )
             self._events_type = type_name
             self._pass_principal_row("camera_info")
@@ -319,6 +332,15 @@ class DepthCore:
             self.get_logger().error(f"event callback failed ({type(err).__name__}: {err})", throttle_duration_sec=1.0)
             logging.getLogger(__name__).debug("event callback failure", exc_info=True)
             return
+        mounting = self._tf_mounting
+        # the events name the camera's frame; a new mounting must reach the pipeline before their windows
+        if (
+            mounting is not None
+            and windows
+            and not self._cfg.frame_id
+            and mounting.camera_frame_seen(windows[-1].events.frame_id)
+        ):
+            self._mounting_changed()
         for window in windows:
             self._worker.submit((window, received_ns))
         self._timings.add("callback", (time.monotonic_ns() - received_ns) / 1e6)
@@ -366,10 +388,26 @@ class DepthCore:
         if self._pipeline is not None:
             self._pipeline.set_input_focal(setup.input_focal_px, setup.input_source)
 
+    def _on_tf_static(self: Node, msg: TFMessage) -> None:
+        """A latched tf2_msgs/TFMessage: malformed transforms are logged and counted, the rest kept."""
+        changed, refused = self._tf_mounting.add_message(msg)
+        for reason in refused:
+            self.get_logger().warning(f"{TF_STATIC_TOPIC}: ignoring a transform: {reason}", throttle_duration_sec=10.0)
+        if changed:
+            self._mounting_changed()
+
+    def _mounting_changed(self: Node) -> None:
+        """Log the ground frame's new state; the pipeline takes a new mounting from its next window."""
+        mounting = self._tf_mounting
+        log = self.get_logger().warning if mounting.state == REFUSED else self.get_logger().info
+        log(mounting.status_line())
+        if self._pipeline is not None:
+            self._pipeline.set_ground(mounting.config)
+
     def _pass_principal_row(self: Node, source: str) -> None:
         """The CameraInfo's cy to the pipeline (the ground scale's horizon row); a malformed one is ignored, logged."""
         info = self._camera_info
-        if self._pipeline is None or info is None or self._cfg.ground is None:
+        if self._pipeline is None or info is None or not self._cfg.ground_enabled:
             return
         try:
             cy = principal_row_from_camera_matrix(info.k, info.height)
@@ -490,11 +528,21 @@ class DepthCore:
         )
         stats["points_published"] = self._points_published
         stats["points_skipped"] = self._points_skipped
+        stats["ground_mounting"] = self._ground_mounting()
         # matched endpoints, as this node sees them: volatile images published while nobody has
         # matched ~/depth yet, or events sent before a player matched us, are lost without a trace
         stats["depth_subscribers"] = self._depth_pub.get_subscription_count() if self._worker is not None else 0
         stats["events_publishers"] = self._events_sub.get_publisher_count() if self._events_sub is not None else 0
         return stats
+
+    def _ground_mounting(self) -> dict:
+        """Where the ground scale's mounting comes from (``~/stats``): the parameters, /tf_static, or nowhere."""
+        if self._tf_mounting is not None:
+            return self._tf_mounting.describe()
+        ground = self._cfg.ground if self._cfg is not None else None
+        if ground is None:
+            return {"source": "off"}
+        return {"source": "parameters", "height_m": ground.camera_height_m, "pitch_deg": ground.pitch_deg}
 
     def close(self: Node) -> None:
         """Stop the inference thread and destroy the node (idempotent)."""

@@ -157,7 +157,13 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "ground_monotone_columns",
         True,
-        "with ground_camera_height_m: near depth never falls going up a column (streets; false under bridges, trees)",
+        "with the ground scale: near depth never falls going up a column (streets; false under bridges, trees)",
+    ),
+    ParamSpec(
+        "ground_frame",
+        "",
+        "a frame on the flat ground, z up (base_footprint): the camera's height and pitch from /tf_static; "
+        "empty = ground_camera_height_m",
     ),
     ParamSpec("max_backlog_windows", 2, "windows waiting for inference before the policy drops", low=1, high=10000),
     ParamSpec("backlog_policy", "drop_oldest", "which window a full backlog discards", choices=BACKLOG_POLICIES),
@@ -226,6 +232,7 @@ class NodeConfig:
     ground_camera_height_m: float
     ground_camera_pitch_deg: float
     ground_monotone_columns: bool
+    ground_frame: str
     max_backlog_windows: int
     backlog_policy: str
     reset_on_time_jump_s: float
@@ -267,8 +274,13 @@ class NodeConfig:
         )
 
     @property
+    def ground_enabled(self) -> bool:
+        """The ground scale runs: with a camera height given, or with one to come from /tf_static."""
+        return self.ground_camera_height_m != 0 or bool(self.ground_frame)
+
+    @property
     def ground(self) -> GroundScaleConfig | None:
-        """The ground scale stage's settings; None without a camera height."""
+        """The ground scale stage's settings from the parameters; None without a camera height."""
         return GroundScaleConfig.for_mounting(
             self.ground_camera_height_m, self.ground_camera_pitch_deg, monotone_columns=self.ground_monotone_columns
         )
@@ -335,6 +347,16 @@ def _check_consistency(cfg: NodeConfig) -> None:
         raise ConfigError(msg)
     if not cfg.events_topic:
         msg = "parameter events_topic must not be empty"
+        raise ConfigError(msg)
+    if cfg.ground_frame and (cfg.ground_camera_height_m or cfg.ground_camera_pitch_deg):
+        msg = (
+            f"parameter ground_frame = {cfg.ground_frame!r} takes the camera's height and pitch from /tf_static: "
+            f"leave ground_camera_height_m and ground_camera_pitch_deg at 0 (got {cfg.ground_camera_height_m:g}, "
+            f"{cfg.ground_camera_pitch_deg:g})"
+        )
+        raise ConfigError(msg)
+    if cfg.ground_frame and (not cfg.ground_frame.lstrip("/") or any(c.isspace() for c in cfg.ground_frame)):
+        msg = f"parameter ground_frame = {cfg.ground_frame!r} is not a frame name"
         raise ConfigError(msg)
     if cfg.standstill_hold_deep_ratio > cfg.standstill_hold_ratio:
         msg = (

@@ -81,3 +81,21 @@ def _write_calibration_fixture():
 @pytest.fixture(scope="session")
 def scene() -> SimpleNamespace:
     return SimpleNamespace(moving_bar=moving_bar, split=split_by_time, width=WIDTH, height=HEIGHT, ms=MS)
+
+
+@pytest.fixture(scope="session")
+def transform_stamped():
+    """``make(parent, child, xyz, q)``: a geometry_msgs/TransformStamped, as /tf_static carries them."""
+    from geometry_msgs.msg import Quaternion, Transform, TransformStamped, Vector3
+    from std_msgs.msg import Header
+
+    def make(parent: str, child: str, xyz=(0.0, 0.0, 0.0), q=(0.0, 0.0, 0.0, 1.0)) -> TransformStamped:
+        translation = Vector3(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2]))
+        rotation = Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
+        return TransformStamped(
+            header=Header(frame_id=parent),
+            child_frame_id=child,
+            transform=Transform(translation=translation, rotation=rotation),
+        )
+
+    return make

@@ -3,10 +3,11 @@
 ``python node_harness.py PLAN.pkl OUT.pkl``.  The plan (a pickled dict) names the
 events topic and type, the node's fully qualified name and a list of phases, each a
 list of serialized event messages (CDR bytes, possibly malformed on purpose) with a
-publishing period.  For every phase the harness optionally calls ``~/reset``,
-publishes, then waits until the node has settled (its ``~/stats`` account for every
-message and window, and every published depth image has arrived), and records what
-the node published during the phase.  The result is pickled to OUT.pkl.
+publishing period; ``ready_when`` names stats entries to wait for before the first phase.
+For every phase the harness optionally calls ``~/reset``, publishes, then waits until the
+node has settled (its ``~/stats`` account for every message and window, and every published
+depth image has arrived), and records what the node published during the phase.  The result
+is pickled to OUT.pkl.
 """
 
 from __future__ import annotations
@@ -150,6 +151,13 @@ def wait_until(cond, timeout: float) -> bool:
     return False
 
 
+def _shows(stats: dict | None, wanted: dict) -> bool:
+    """``stats`` has every entry of ``wanted`` (nested dicts: every entry of theirs)."""
+    return stats is not None and all(
+        _shows(stats.get(k), v) if isinstance(v, dict) else stats.get(k) == v for k, v in wanted.items()
+    )
+
+
 def wait_settled(h: Harness, sent: int, since: float, timeout: float) -> dict | None:
     """The first fresh stats that account for every sent message and window, and whose images all arrived."""
     deadline = time.monotonic() + timeout
@@ -184,6 +192,11 @@ def main(argv: list[str]) -> int:
             out["error"] = "the node never subscribed to the events topic"
             return 1
         time.sleep(0.3)  # let the remaining endpoints (stats, camera_info) match as well
+        # e.g. {"ground_mounting": {"state": "resolved"}}: the node's stats must show these entries first
+        ready = plan.get("ready_when", {})
+        if ready and not wait_until(lambda: _shows(h.latest_stats(0.0), ready), plan.get("connect_timeout", 30.0)):
+            out["error"] = f"the node's stats never showed {ready}: {h.latest_stats(0.0)}"
+            return 1
         sent = 0
         k_matrix = [float(v) for v in plan.get("camera_k", [7.0] * 9)]
         for index, phase in enumerate(plan["phases"]):

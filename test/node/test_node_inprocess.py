@@ -109,13 +109,18 @@ def test_a_stop_in_the_stream_is_held_and_counted(make_node, tiny_checkpoint, sc
     assert stats["ground_scale"] == 1.0 and stats["ground_skipped"] == 0  # off by default
 
 
-def _stats_after_a_moving_bar(make_node, scene, *params: str) -> dict:
-    """A node with ``params`` fed 300 ms of a moving bar through its own callback: its stats after 5 windows."""
+def _stats_after_a_moving_bar(make_node, scene, *params: str, before=None) -> dict:
+    """A node with ``params`` fed 300 ms of a moving bar through its own callback: its stats after 5 windows.
+
+    ``before``: called with the node before the events (e.g. to hand it transforms).
+    """
     import time
 
     from msg_adapters import encode_event_array
 
     node, _ = make_node("events_type:=dvs_msgs/msg/EventArray", "max_backlog_windows:=1000", *params)
+    if before is not None:
+        before(node)
     batch = scene.moving_bar(1_000_000_000, 300 * scene.ms)
     for part in scene.split(batch, int(batch.t[0]), 10 * scene.ms):
         node._on_events(encode_event_array(part))
@@ -178,3 +183,39 @@ def test_the_ground_scale_takes_its_horizon_from_the_camera_calibration(
             f"checkpoint:={tiny_checkpoint}", "ground_camera_height_m:=6.0",
             f"camera_info_file:={write_calibration(tmp_path / 'bad.yaml', w, h, 3 * h)}",
         )  # fmt: skip
+
+
+def test_the_mounting_from_tf_static_scales_as_the_same_mounting_given_as_parameters(
+    make_node, tiny_checkpoint, scene, transform_stamped
+):
+    """``ground_frame``: the camera's height and pitch from a TFMessage, looked up to the events' frame_id."""
+    import math
+
+    from tf2_msgs.msg import TFMessage
+
+    half = math.radians(2.0) / 2  # the mount pitched 2 deg down about its y axis
+    robot = TFMessage(transforms=[
+        transform_stamped("base_footprint", "base_link", (0.0, 0.0, 0.5)),
+        transform_stamped("base_link", "davis_mount", (0.0, 0.0, 1.5), (0.0, math.sin(half), 0.0, math.cos(half))),
+        transform_stamped("davis_mount", "davis_left", q=(-0.5, 0.5, -0.5, 0.5)),  # the events' frame_id, optical
+    ])  # fmt: skip
+    common = (f"checkpoint:={tiny_checkpoint}", "focal_px:=50.0")
+    given = _stats_after_a_moving_bar(
+        make_node, scene, *common, "ground_camera_height_m:=2.0", "ground_camera_pitch_deg:=-2.0"
+    )
+    assert given["ground_mounting"] == {"source": "parameters", "height_m": 2.0, "pitch_deg": -2.0}
+    from_tf = _stats_after_a_moving_bar(
+        make_node, scene, *common, "ground_frame:=base_footprint", before=lambda node: node._on_tf_static(robot)
+    )
+    assert from_tf["windows_inferred"] == 5 and from_tf["ground_skipped"] == 0
+    assert from_tf["ground_scale"] == pytest.approx(given["ground_scale"], rel=1e-5) != 1.0
+    mounting = from_tf["ground_mounting"]
+    assert (mounting["source"], mounting["state"], mounting["camera_frame"]) == ("tf", "resolved", "davis_left")
+    assert mounting["height_m"] == pytest.approx(2.0) and mounting["pitch_deg"] == pytest.approx(-2.0)
+    # transforms that never reach the events' frame: the depth keeps the network's scale, and stats say why
+    waiting = _stats_after_a_moving_bar(
+        make_node, scene, *common, "ground_frame:=map", before=lambda node: node._on_tf_static(robot)
+    )
+    assert waiting["ground_scale"] == 1.0 and waiting["ground_mounting"]["state"] == "waiting"
+    assert "no transform connects 'map' and 'davis_left'" in waiting["ground_mounting"]["reason"]
+    assert _stats_after_a_moving_bar(make_node, scene, *common)["ground_mounting"] == {"source": "off"}

@@ -74,7 +74,7 @@ def test_launch_lifecycle_autostart_namespace_remap_and_points(ros_spawn, unique
     launch = ros_spawn([
         ROS2, "launch", "e2depth_ros", "depth.launch.py", "lifecycle:=true", f"params_file:={params}",
         f"namespace:={ns}", f"events_topic:={ns}/events_in", f"camera_info_file:={calib}",
-        f"checkpoint:={tiny_checkpoint}", "use_sim_time:=false", *SLOW_EXIT,
+        f"checkpoint:={tiny_checkpoint}", "use_sim_time:=false", "ground_frame:=base_footprint", *SLOW_EXIT,
     ])  # fmt: skip
     batch, messages = _stream(scene)
     plan = {
@@ -90,6 +90,10 @@ def test_launch_lifecycle_autostart_namespace_remap_and_points(ros_spawn, unique
     # autostart: configured and activated by the launch file; the params file reached the namespaced node
     assert phase["stats"]["lifecycle_state"] == "active" and phase["stats"]["events_type"] == DVS_EVENT_ARRAY
     assert phase["stats"]["model"]["file"] == str(Path(tiny_checkpoint).resolve())
+    # ground_frame reached the node: no /tf_static on this graph, so its ground scale waits (and stays off)
+    mounting = phase["stats"]["ground_mounting"]
+    assert (mounting["source"], mounting["ground_frame"], mounting["state"]) == ("tf", "base_footprint", "waiting")
+    assert phase["stats"]["ground_scale"] == 1.0
     stamps = [d["stamp_ns"] for d in phase["depth"]]
     assert stamps == [T0 + (k + 1) * WINDOW_NS for k in range(5)], phase["stats"]
     assert [c["stamp_ns"] for c in phase["camera_info"]] == stamps and phase["camera_info"][0]["k"][0] == F
@@ -145,7 +149,8 @@ def test_ros2_run_and_launch_arguments(ros_spawn):
     assert args.wait(60) == 0
     shown = args.output()
     for name in ("params_file", "namespace", "events_topic", "camera_info_topic", "camera_info_file",
-                 "use_sim_time", "lifecycle", "autostart", "camera_height_m", "camera_pitch_deg"):  # fmt: skip
+                 "use_sim_time", "lifecycle", "autostart", "camera_height_m", "camera_pitch_deg",
+                 "ground_frame"):  # fmt: skip
         assert f"'{name}'" in shown, shown
     helped = ros_spawn([ROS2, "run", "e2depth_ros", "depth_lifecycle_node", "--help"])
     assert helped.wait(60) == 0 and "points_organized" in helped.output() and "managed" in helped.output()

@@ -88,6 +88,23 @@ def test_bad_values_name_the_parameter_and_value(make_node, arg, match):
         read_config(make_node("-p", arg))
 
 
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (("ground_frame:=base_footprint", "ground_camera_height_m:=1.5"), "leave ground_camera_height_m and"),
+        (("ground_frame:=base_footprint", "ground_camera_pitch_deg:=-3.0"), r"pitch_deg at 0 \(got 0, -3\)"),
+        (("ground_frame:=/",), "ground_frame = '/' is not a frame name"),
+        (("ground_frame:='base footprint'",), "is not a frame name"),
+    ],
+)
+def test_the_ground_frame_replaces_the_mounting_parameters(make_node, args, match):
+    with pytest.raises(ConfigError, match=match):
+        read_config(make_node(*(a for arg in args for a in ("-p", arg))))
+    cfg = read_config(make_node("-p", "ground_frame:=base_footprint"))
+    assert cfg.ground_enabled and cfg.ground is None  # the stage's settings come once /tf_static resolves
+    assert not read_config(make_node()).ground_enabled
+
+
 @pytest.mark.parametrize("name", ["davis346.yaml", "prophesee_evt3.yaml"])
 def test_shipped_params_files_are_valid_and_complete(make_node, name):
     path = PARAMS_DIR / name

@@ -46,7 +46,7 @@ def run_bare(argv: list[str | Path], tmp_path: Path, timeout: float = 120) -> su
 RESOLVE = """
 import json, os
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
-names = ("e2depth_ros", "dvs_msgs", "event_camera_msgs")
+names = ("e2depth_ros", "dvs_msgs", "event_camera_msgs", "tf2_msgs")
 print(json.dumps({"env": os.environ.get("AMENT_PREFIX_PATH"),
                   "prefix": {n: get_package_prefix(n) for n in names},
                   "share": {n: get_package_share_directory(n) for n in names}}))
@@ -58,7 +58,7 @@ def test_ament_index_resolves_from_a_bare_environment(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     found = json.loads(proc.stdout.strip().splitlines()[-1])
     assert found["env"] == str(VENV)
-    for name in ("e2depth_ros", "dvs_msgs", "event_camera_msgs"):
+    for name in ("e2depth_ros", "dvs_msgs", "event_camera_msgs", "tf2_msgs"):
         assert Path(found["prefix"][name]) == VENV
         share = Path(found["share"][name])
         assert share == VENV / "share" / name

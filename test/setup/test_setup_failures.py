@@ -147,7 +147,7 @@ def test_interfaces_importable_from_elsewhere_are_not_built(tmp_path: Path) -> N
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=120)
     provided = tmp_path / "ros_install"
-    for pkg in ("dvs_msgs", "event_camera_msgs"):
+    for pkg in ("dvs_msgs", "event_camera_msgs", "tf2_msgs"):
         (provided / pkg).mkdir(parents=True)
         (provided / pkg / "__init__.py").write_text("")
     build = tmp_path / "build"
@@ -156,6 +156,6 @@ def test_interfaces_importable_from_elsewhere_are_not_built(tmp_path: Path) -> N
         env={"PYTHONPATH": str(provided), "PATH": str(tmp_path)},
     )  # no compiler: must not be needed
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    for pkg in ("dvs_msgs", "event_camera_msgs"):
+    for pkg in ("dvs_msgs", "event_camera_msgs", "tf2_msgs"):
         assert f"{pkg}: using the one already installed at {provided / pkg / '__init__.py'}" in proc.stdout
         assert not (build / pkg).exists()
