@@ -6,8 +6,10 @@ transforms on ``/tf_static``, from a frame on the ground (REP 105's ``base_footp
 ground plane, z up) through ``base_link`` to the camera's optical frame (REP 103: z forward,
 x right, y down; the frame a camera driver stamps its messages with).  This module keeps those
 transforms as tf2 does (one parent per child, a newer transform replaces the older one), looks
-up the camera's pose in the ground frame, and reads the mounting off it.  No rclpy here: the node
-feeds it from its subscription (:mod:`e2depth_ros.node.tf_mounting`).
+up the camera's pose in the ground frame, and reads the mounting off it.  :class:`TfMounting`
+follows the messages and the camera's frame and gives the ground scale's settings, or says why it
+has none.  No rclpy here: the node feeds it from its subscription
+(:mod:`e2depth_ros.node.tf_mounting`), replay from a bag's ``/tf_static``.
 """
 
 from __future__ import annotations
@@ -19,18 +21,23 @@ from dataclasses import dataclass
 import numpy as np
 
 from e2depth_ros.errors import ConfigError
-from e2depth_ros.ground_scale import MAX_PITCH_DEG
+from e2depth_ros.ground_scale import MAX_PITCH_DEG, GroundScaleConfig
 
 __all__ = [
     "MAX_ROLL_DEG",
+    "TF_STATIC_TOPIC",
     "Mounting",
     "MountingError",
     "NotConnectedError",
+    "TfMounting",
     "TransformTree",
     "mounting_from_pose",
     "rotation_matrix",
 ]
 
+TF_STATIC_TOPIC = "/tf_static"
+#: :attr:`TfMounting.state`: the frames do not connect yet / the mounting is in use / it is refused (off)
+WAITING, RESOLVED, REFUSED = "waiting", "resolved", "refused"
 #: the ground plane's rows must stay level: 5 deg tilts the horizon by 15 px across a 346-px image
 MAX_ROLL_DEG = 5.0
 #: deeper than any robot's tree: a longer walk means a cycle in the transforms
@@ -156,3 +163,89 @@ def mounting_from_pose(rotation: np.ndarray, translation: np.ndarray, camera_fra
         msg = f"the camera frame {camera_frame!r} is rolled {roll:+.1f} deg (|roll| <= {MAX_ROLL_DEG:g}): "
         raise MountingError(msg + _OPTICAL_HINT)
     return mounting
+
+
+class TfMounting:
+    """``/tf_static`` messages and the camera's frame in; the ground scale's settings (or None) out.
+
+    ``camera_frame``: the frame the depth is published in (``""``: the events' own, once seen).
+    Until the frames connect, and whenever the mounting is refused (a camera rolled or upside
+    down, a frame that is not optical), :attr:`config` is None and :meth:`describe` says why.
+    Messages are duck-typed (``.transforms``): rclpy's and rosbags' TFMessage alike.
+    """
+
+    def __init__(self, ground_frame: str, camera_frame: str = "", *, monotone_columns: bool = True) -> None:
+        self.ground_frame = ground_frame
+        self.camera_frame = camera_frame  # "" until the first event message names one (unless frame_id is set)
+        self._monotone_columns = monotone_columns
+        self._tree = TransformTree()
+        self._mounting: Mounting | None = None
+        self.config: GroundScaleConfig | None = None
+        self.state = WAITING
+        self.reason = "no /tf_static message yet"
+        self.messages = 0
+        self.bad_transforms = 0
+
+    def add_message(self, msg: object) -> tuple[bool, list[str]]:
+        """Take one TFMessage's transforms: (whether the state changed, why any transform was refused)."""
+        self.messages += 1
+        refused, changed = [], False
+        for tf in msg.transforms:
+            t, q = tf.transform.translation, tf.transform.rotation
+            try:
+                changed |= self._tree.set(tf.header.frame_id, tf.child_frame_id, (t.x, t.y, t.z), (q.x, q.y, q.z, q.w))
+            except MountingError as err:
+                self.bad_transforms += 1
+                refused.append(str(err))
+        return (self._resolve() if changed else False), refused
+
+    def camera_frame_seen(self, frame_id: str) -> bool:
+        """The frame of the depth images (once they have one); True if the state changed."""
+        if frame_id == self.camera_frame:
+            return False
+        self.camera_frame = frame_id
+        return self._resolve()
+
+    def _resolve(self) -> bool:
+        """Look the camera up again; True if the state, its reason or :attr:`config` changed."""
+        before = (self.state, self.reason, self.config)
+        self._mounting, self.config = None, None
+        if not self.camera_frame:
+            self.state, self.reason = WAITING, "the event messages carry no frame_id yet (or set frame_id)"
+        elif not len(self._tree):
+            self.state, self.reason = WAITING, "no transform on /tf_static yet"
+        else:
+            try:
+                rot, trans = self._tree.pose(self.ground_frame, self.camera_frame)
+                mounting = mounting_from_pose(rot, trans, self.camera_frame)
+                self.config = GroundScaleConfig.for_mounting(
+                    mounting.height_m, mounting.pitch_deg, monotone_columns=self._monotone_columns
+                )
+            except ConfigError as err:  # MountingError, or a height beyond the stage's range
+                self.state, self.reason = (WAITING if isinstance(err, NotConnectedError) else REFUSED), str(err)
+            else:
+                self._mounting, self.state, self.reason = mounting, RESOLVED, ""
+        return (self.state, self.reason, self.config) != before
+
+    def describe(self) -> dict:
+        """The ``~/stats`` entry: the frames, the state and the mounting in use (if any)."""
+        out = {
+            "source": "tf",
+            "ground_frame": self.ground_frame,
+            "camera_frame": self.camera_frame,
+            "state": self.state,
+            "reason": self.reason,
+            "tf_messages": self.messages,
+            "bad_transforms": self.bad_transforms,
+        }
+        if self._mounting is not None:
+            m = self._mounting
+            out.update(height_m=m.height_m, pitch_deg=m.pitch_deg, roll_deg=m.roll_deg)
+        return out
+
+    def status_line(self) -> str:
+        """One log line for a change of state."""
+        if self._mounting is not None:
+            frames = f"{self.ground_frame} -> {self.camera_frame}"
+            return f"ground scale from {TF_STATIC_TOPIC} ({frames}): {self._mounting.describe()}"
+        return f"ground scale off, {self.state}: {self.reason}"

@@ -22,6 +22,7 @@ from typing import TypeVar
 import numpy as np
 
 from e2depth_ros.camera import focal_from_camera_matrix, principal_row_from_camera_matrix
+from e2depth_ros.camera_mounting import TF_STATIC_TOPIC
 from e2depth_ros.errors import BagError, ConfigError
 
 __all__ = [
@@ -51,6 +52,7 @@ _EVENT_TYPES_ROS2 = {
 _EVENT_TYPES_ROS1 = {"dvs_msgs/msg/EventArray": "dvs_msgs/EventArray"}
 _IMAGE_TYPE = "sensor_msgs/msg/Image"
 _CAMERA_INFO_TYPES = ("sensor_msgs/msg/CameraInfo", "sensor_msgs/CameraInfo")
+_TF_TYPES = ("tf2_msgs/msg/TFMessage", "tf2_msgs/TFMessage")
 
 
 @dataclass(frozen=True, slots=True)
@@ -283,6 +285,23 @@ class GroundTruthBag:
                     msg = f"cannot deserialise a camera_info in {str(path)!r}: {err}"
                     raise BagError(msg) from err
         return None
+
+    def static_transforms(self, topic: str = TF_STATIC_TOPIC) -> list:
+        """Every ``tf2_msgs/TFMessage`` on ``topic`` in either bag, deserialised, in bag order; [] without one.
+
+        A robot's recording latches its fixed joints there, the camera's mounting among them.
+        """
+        found = []
+        for reader in dict.fromkeys((self._reader, self._gt_reader)):
+            conns = [c for c in reader.connections if c.topic == topic and c.msgtype in _TF_TYPES]
+            for conn, _, raw in self._messages(conns, reader):
+                try:
+                    found.append(reader.deserialize(raw, conn.msgtype))
+                except Exception as err:
+                    path = self.path if reader is self._reader else self.gt_path
+                    msg = f"cannot deserialise a {conn.msgtype} on {topic!r} in {str(path)!r}: {err}"
+                    raise BagError(msg) from err
+        return found
 
     def camera_focal_px(self, topic: str = DEFAULT_CAMERA_INFO_TOPIC) -> float | None:
         """Focal length (px) of the first camera_info on ``topic``; None without one or for an all-zero ``K``."""

@@ -82,6 +82,10 @@ class ShardGroundTruth:
             return float(cy), height
         return None
 
+    def static_transforms(self, topic: str = "") -> list:
+        """A shard records no transforms (its meta.json has the height: ``evaluate --ground-from-meta``)."""
+        return []
+
     def focal_source(self, topic: str = "") -> str:
         return f"shard {self.path / 'meta.json'}"
 

@@ -40,6 +40,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from e2depth_ros.camera import CameraSetup, focal_from_camera_matrix, principal_row_from_camera_matrix
+from e2depth_ros.camera_mounting import REFUSED, TfMounting
 from e2depth_ros.errors import ConfigError, DecodeError, E2DepthError
 from e2depth_ros.node.camera_info import camera_info_for, load_camera_info
 from e2depth_ros.node.image_conversion import colorize_log_depth, depth_image, header, mask_invalid, rgb_image
@@ -57,7 +58,7 @@ from e2depth_ros.node.parameters import (
 from e2depth_ros.node.point_cloud import Intrinsics, Unprojector, event_counts, point_cloud2
 from e2depth_ros.node.qos import events_qos, output_qos
 from e2depth_ros.node.stats import Timings, diagnostic_status, log_line, stats_dict, stats_json
-from e2depth_ros.node.tf_mounting import REFUSED, TF_STATIC_TOPIC, TfMounting, tf_message_class, tf_static_qos
+from e2depth_ros.node.tf_mounting import TF_STATIC_TOPIC, tf_message_class, tf_static_qos
 from e2depth_ros.pipeline import DepthPipeline
 from e2depth_ros.types import Window
 

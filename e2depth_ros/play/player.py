@@ -86,7 +86,7 @@ class Player:
                 self.skipped[name] = topic.msgtype
                 source.drop(name)
                 continue
-            profile, note = playback_qos(topic.msgtype, topic.offers, options.reliability)
+            profile, note = playback_qos(topic.msgtype, topic.offers, options.reliability, name)
             self.publishers[name] = node.create_publisher(cls, name, profile)
             self.qos_notes[name] = note
         if self.skipped:

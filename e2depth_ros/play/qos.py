@@ -4,8 +4,10 @@ rosbag2 replays a topic with the reliability and durability its publishers offer
 recording, when they all offered the same (the bag metadata keeps those offers).  When the
 bag has no offers (``rosbags-convert`` output, ROS 1 bags) or they disagree, sensor streams
 (events, images, camera_info, IMU, point clouds) are played best effort, as their drivers
-publish them, and everything else reliable.  A reliable subscriber hears nothing from a
-best-effort publisher, hence ``--reliability`` to force one for every topic.
+publish them, and everything else reliable; ``/tf_static`` is latched (reliable, transient
+local), as tf2's static broadcaster offers it, since its subscribers ask for that and hear
+nothing from a volatile publisher.  A reliable subscriber hears nothing from a best-effort
+publisher, hence ``--reliability`` to force one for every topic.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from collections.abc import Sequence
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from e2depth_ros.camera_mounting import TF_STATIC_TOPIC
 from e2depth_ros.errors import ConfigError
 
 __all__ = ["RELIABILITY_CHOICES", "SENSOR_TYPES", "playback_qos"]
@@ -47,7 +50,9 @@ def _recorded(offers: Sequence) -> tuple[ReliabilityPolicy, DurabilityPolicy] | 
     return ReliabilityPolicy[reliability], DurabilityPolicy[durability]
 
 
-def playback_qos(msgtype: str, offers: Sequence = (), reliability: str = "auto") -> tuple[QoSProfile, str]:
+def playback_qos(
+    msgtype: str, offers: Sequence = (), reliability: str = "auto", topic: str = ""
+) -> tuple[QoSProfile, str]:
     """The publisher profile for one topic and a word on where it came from (for the start-up log)."""
     if reliability not in RELIABILITY_CHOICES:
         msg = f"reliability must be one of {RELIABILITY_CHOICES}, got {reliability!r}"
@@ -56,6 +61,8 @@ def playback_qos(msgtype: str, offers: Sequence = (), reliability: str = "auto")
     if recorded is not None:
         rel, dur = recorded
         source = "recorded offer"
+    elif topic == TF_STATIC_TOPIC:
+        rel, dur, source = ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL, "static transforms default"
     else:
         sensor = msgtype in SENSOR_TYPES
         rel = ReliabilityPolicy.BEST_EFFORT if sensor else ReliabilityPolicy.RELIABLE

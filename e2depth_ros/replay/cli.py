@@ -56,6 +56,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-frames", type=int, default=0, help="stop after N scored frames (0 = whole bag)")
     add_camera_arguments(p)
     add_runtime_arguments(p)
+    p.add_argument(
+        "--ground-frame",
+        default="",
+        metavar="FRAME",
+        help="a frame on the flat ground, z up (base_footprint): the ground scale's camera height and pitch "
+        "from the bag's /tf_static, looked up to the events' frame_id (as the node's ground_frame)",
+    )
     p.add_argument("--output", type=Path, help="write the result as JSON here")
     p.add_argument("--save-predictions", type=Path, help="write matched predictions and GT to this .npz")
     p.add_argument(
@@ -112,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
             keep_predictions=args.save_predictions is not None,
             standstill_hold=hold_config(args),
             ground=ground_config(args),
+            ground_frame=args.ground_frame,
+            ground_monotone_columns=args.monotone_columns,
             gt_bag=str(args.gt_bag) if args.gt_bag else None,
             **camera_options(args),
         )

@@ -29,7 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from e2depth_ros.camera import CAMERA_MODES, CameraSetup
-from e2depth_ros.errors import ConfigError, DecodeError
+from e2depth_ros.camera_mounting import TF_STATIC_TOPIC, TfMounting
+from e2depth_ros.errors import BagError, ConfigError, DecodeError
 from e2depth_ros.evaluation.bag import (
     DEFAULT_CAMERA_INFO_TOPIC,
     DEFAULT_DEPTH_TOPIC,
@@ -66,7 +67,9 @@ class ReplayConfig:
     (0 = the checkpoint's) and ``splat`` configure the canonical-camera stage;
     ``standstill_hold`` the :mod:`~e2depth_ros.standstill_hold` stage (default on, as in the
     node; None steps the network on every window); ``ground`` the :mod:`~e2depth_ros.ground_scale`
-    stage (default off, as in the node: it needs the camera's height).  ``gt_bag``: a second bag
+    stage (default off, as in the node: it needs the camera's height), or ``ground_frame`` to take
+    that height and pitch from the bag's ``/tf_static`` (as the node's ``ground_frame``, with
+    ``ground_monotone_columns``; not with ``ground``).  ``gt_bag``: a second bag
     with the depth topic, where the recording keeps it apart (MVSEC's ``*_gt`` next to ``*_data``).
     """
 
@@ -86,6 +89,8 @@ class ReplayConfig:
     splat: str = "area"
     standstill_hold: HoldConfig | None = field(default_factory=HoldConfig)
     ground: GroundScaleConfig | None = None
+    ground_frame: str = ""
+    ground_monotone_columns: bool = True
     gt_bag: str | None = None
 
     def __post_init__(self) -> None:
@@ -100,6 +105,12 @@ class ReplayConfig:
             raise ConfigError(msg)
         if not self.window_ms > 0:
             msg = f"window_ms must be positive, got {self.window_ms}"
+            raise ConfigError(msg)
+        if self.ground_frame and self.ground is not None:
+            msg = (
+                f"--ground-frame {self.ground_frame} takes the camera's height and pitch from the bag's /tf_static: "
+                "leave out --camera-height-m"
+            )
             raise ConfigError(msg)
         if self.max_frames < 0 or self.crop_ymax < 0:
             msg = f"max_frames and crop_ymax must be >= 0 (0 = off), got {self.max_frames} and {self.crop_ymax}"
@@ -254,7 +265,9 @@ def replay_bag(
             hold=cfg.standstill_hold,
             ground=cfg.ground,
         )
-        principal = bag.camera_principal_row(cfg.camera_info_topic) if cfg.ground is not None else None
+        mounting = _bag_mounting(bag, path, cfg) if cfg.ground_frame else None
+        ground_on = cfg.ground is not None or mounting is not None
+        principal = bag.camera_principal_row(cfg.camera_info_topic) if ground_on else None
         if principal is not None:
             pipeline.set_principal_row(*principal)
 
@@ -267,8 +280,14 @@ def replay_bag(
                 log.warning("skipping a malformed event message: %s", err)
                 return []
 
+        mounted = False
+
         def infer(windows: list) -> None:
+            nonlocal mounted
             for window in windows:
+                if mounting is not None and (mounting.camera_frame_seen(window.events.frame_id) or not mounted):
+                    _use_mounting(pipeline, mounting, path)
+                    mounted = True
                 frame = pipeline.infer(window)
                 result.predictions += 1
                 result.events += len(window.events)
@@ -301,8 +320,11 @@ def replay_bag(
     result.predictions_kept = scorer.kept
     result.camera = pipeline.camera_description()
     result.standstill_hold = asdict(cfg.standstill_hold) if cfg.standstill_hold is not None else None
-    if cfg.ground is not None:  # with the horizon row the camera gave (None: the image's centre row)
-        result.ground_scale = asdict(cfg.ground) | {"camera_principal_row": principal[0] if principal else None}
+    ground = mounting.config if mounting is not None else cfg.ground
+    if ground is not None:  # with the horizon row the camera gave (None: the image's centre row)
+        result.ground_scale = asdict(ground) | {"camera_principal_row": principal[0] if principal else None}
+        if mounting is not None:
+            result.ground_scale["mounting"] = mounting.describe()
     result.wall_s = time.perf_counter() - t0
     log.info(
         "replayed %s: %d predictions, %d/%d ground-truth frames scored in %.1f s",
@@ -313,6 +335,28 @@ def replay_bag(
         result.wall_s,
     )
     return result
+
+
+def _bag_mounting(bag, path: str | Path, cfg: ReplayConfig) -> TfMounting:
+    """The bag's ``/tf_static``, read up front (latched joints are recorded once, at the start)."""
+    mounting = TfMounting(cfg.ground_frame, monotone_columns=cfg.ground_monotone_columns)
+    messages = bag.static_transforms()
+    if not messages:
+        msg = f"--ground-frame {cfg.ground_frame}: {str(path)!r} has no {TF_STATIC_TOPIC} messages"
+        raise BagError(msg)
+    for message in messages:
+        for reason in mounting.add_message(message)[1]:
+            log.warning("%s: ignoring a transform: %s", TF_STATIC_TOPIC, reason)
+    return mounting
+
+
+def _use_mounting(pipeline, mounting: TfMounting, path: str | Path) -> None:
+    """The events' frame is known: the mounting it has in the bag, or a BagError saying why there is none."""
+    if mounting.config is None:
+        msg = f"--ground-frame {mounting.ground_frame}: {str(path)!r}: {mounting.reason}"
+        raise BagError(msg)
+    log.info("%s", mounting.status_line())
+    pipeline.set_ground(mounting.config)
 
 
 def save_predictions(result: ReplayResult, path: str | Path) -> Path:

@@ -5,17 +5,22 @@ variable duration around 1/30 s), ``/davis/left/depth_image_raw`` (32FC1 m,
 NaN invalid), ``/davis/left/camera_info``, and optionally
 ``/event_camera/events`` (event_camera_msgs/msg/EventPacket, ``libcaer_cmp``)
 as a live libcaer_driver would publish.  Bag time = header stamp = first event
-time of a packet (depth: its stamp), as in MVSEC.
+time of a packet (depth: its stamp), as in MVSEC.  Where the sequence records its camera
+height, ``/tf_static`` holds the mounting as a robot_state_publisher latches it
+(``base_footprint`` -> ``base_link`` -> ``davis_mount`` -> the optical frame; offered
+transient local, so that a player latches it too).
 """
 
 from __future__ import annotations
 
 import itertools
+import math
 from pathlib import Path
 
 import numpy as np
 
 import msg_adapters
+from e2depth_ros.camera_mounting import TF_STATIC_TOPIC
 from e2depth_ros.errors import BagError
 from e2depth_ros.types import EventBatch
 
@@ -24,7 +29,10 @@ __all__ = [
     "DEPTH_TOPIC",
     "EVENTS_TOPIC",
     "EVENT_PACKET_TOPIC",
+    "GROUND_FRAME",
+    "TF_STATIC_TOPIC",
     "make_typestore",
+    "mounting_transforms",
     "packet_bounds",
     "write_bag",
 ]
@@ -34,6 +42,11 @@ DEPTH_TOPIC = "/davis/left/depth_image_raw"
 CAMERA_INFO_TOPIC = "/davis/left/camera_info"
 EVENT_PACKET_TOPIC = "/event_camera/events"
 FRAME_ID = "davis_left_optical"
+GROUND_FRAME = "base_footprint"
+#: base_link's height over base_footprint (m): the camera's mount takes the rest of the recorded height
+_BASE_LINK_Z = 0.3
+#: davis_mount (x forward, z up) -> the optical frame (z forward, x right, y down), REP 103
+_OPTICAL_XYZW = (-0.5, 0.5, -0.5, 0.5)
 _INTERFACES = Path(msg_adapters.__file__).resolve().parent / "interfaces"
 
 
@@ -101,6 +114,46 @@ def _depth_image(store, t_ns: int, depth: np.ndarray, frame_id: str):
     )
 
 
+def _transform(store, t_ns: int, parent: str, child: str, xyz, xyzw):
+    types = store.types
+    return types["geometry_msgs/msg/TransformStamped"](
+        header=_header(store, t_ns, parent),
+        child_frame_id=child,
+        transform=types["geometry_msgs/msg/Transform"](
+            translation=types["geometry_msgs/msg/Vector3"](x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2])),
+            rotation=types["geometry_msgs/msg/Quaternion"](
+                x=float(xyzw[0]), y=float(xyzw[1]), z=float(xyzw[2]), w=float(xyzw[3])
+            ),
+        ),
+    )
+
+
+def mounting_transforms(store, t_ns: int, camera_height_m: float, pitch_deg: float, frame_id: str):
+    """The camera's mounting as a URDF's fixed joints: ``pitch_deg`` above the horizon, the optical centre
+    ``camera_height_m`` over ``base_footprint`` (a TFMessage of the bag's typestore)."""
+    half = -math.radians(pitch_deg) / 2  # about the mount's y axis, which tilts its x (forward) down
+    links = [
+        (GROUND_FRAME, "base_link", (0.0, 0.0, _BASE_LINK_Z), (0.0, 0.0, 0.0, 1.0)),
+        (
+            "base_link",
+            "davis_mount",
+            (0.5, 0.0, camera_height_m - _BASE_LINK_Z),
+            (0.0, math.sin(half), 0.0, math.cos(half)),
+        ),
+        ("davis_mount", frame_id, (0.0, 0.0, 0.0), _OPTICAL_XYZW),
+    ]
+    return store.types["tf2_msgs/msg/TFMessage"](transforms=[_transform(store, t_ns, *link) for link in links])
+
+
+def _latched():
+    """The QoS a static transform broadcaster offers (rosbag2 records it; ``e2depth play`` replays it)."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    never = QosTime(0, 0)
+    return Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL, never, never,
+               QosLiveliness.AUTOMATIC, never, False)  # fmt: skip
+
+
 def write_bag(
     path: str | Path,
     events: EventBatch,
@@ -128,6 +181,15 @@ def write_bag(
         ev_conn = writer.add_connection(EVENTS_TOPIC, msg_adapters.DVS_EVENT_ARRAY, typestore=store)
         depth_conn = writer.add_connection(DEPTH_TOPIC, "sensor_msgs/msg/Image", typestore=store)
         info_conn = writer.add_connection(CAMERA_INFO_TOPIC, "sensor_msgs/msg/CameraInfo", typestore=store)
+        height = meta.get("camera_height_m")
+        if isinstance(height, int | float) and height > 0:
+            tf_conn = writer.add_connection(
+                TF_STATIC_TOPIC, "tf2_msgs/msg/TFMessage", typestore=store, offered_qos_profiles=[_latched()]
+            )
+            tf = mounting_transforms(
+                store, t_first, float(height), float(meta.get("camera_pitch_bias_deg") or 0.0), frame_id
+            )
+            writer.write(tf_conn, t_first, store.serialize_cdr(tf, tf_conn.msgtype))
         pk_conn = None
         if event_packets:
             pk_conn = writer.add_connection(EVENT_PACKET_TOPIC, msg_adapters.EVENT_PACKET, typestore=store)

@@ -13,10 +13,10 @@ import pytest
 from tf2_msgs.msg import TFMessage
 
 from e2depth_ros.camera import CameraSetup
+from e2depth_ros.camera_mounting import REFUSED, RESOLVED, WAITING, TfMounting
 from e2depth_ros.depth_encoding import DepthEncoding
 from e2depth_ros.ground_scale import GroundScale, GroundScaleConfig
 from e2depth_ros.model import DepthEstimator, load_checkpoint
-from e2depth_ros.node.tf_mounting import REFUSED, RESOLVED, WAITING, TfMounting
 from e2depth_ros.pipeline import DepthPipeline
 
 OPTICAL = (-0.5, 0.5, -0.5, 0.5)

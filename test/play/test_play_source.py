@@ -95,3 +95,8 @@ def test_qos_follows_recorded_offers_else_sensor_best_effort() -> None:
     assert playback_qos("dvs_msgs/msg/EventArray", mixed)[0].reliability == ReliabilityPolicy.BEST_EFFORT
     assert playback_qos("std_msgs/msg/String")[0].reliability == ReliabilityPolicy.RELIABLE
     assert playback_qos("sensor_msgs/msg/Image", [], "reliable")[0].reliability == ReliabilityPolicy.RELIABLE
+    # no offers recorded (rosbags-convert): /tf_static latched as tf2 broadcasts it, /tf as any other topic
+    profile, note = playback_qos("tf2_msgs/msg/TFMessage", [], "auto", "/tf_static")
+    assert (profile.reliability, profile.durability) == (ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
+    assert "static transforms" in note
+    assert playback_qos("tf2_msgs/msg/TFMessage", [], "auto", "/tf")[0].durability == DurabilityPolicy.VOLATILE

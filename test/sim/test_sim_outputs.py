@@ -10,9 +10,18 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 import msg_adapters
+from e2depth_ros.camera_mounting import TF_STATIC_TOPIC, TfMounting
 from e2depth_ros.errors import BagError, ConfigError
 from e2depth_ros.sim import iter_sequences, load_sequence
-from e2depth_ros.sim.bag_writer import CAMERA_INFO_TOPIC, DEPTH_TOPIC, EVENT_PACKET_TOPIC, EVENTS_TOPIC, write_bag
+from e2depth_ros.sim.bag_writer import (
+    CAMERA_INFO_TOPIC,
+    DEPTH_TOPIC,
+    EVENT_PACKET_TOPIC,
+    EVENTS_TOPIC,
+    FRAME_ID,
+    GROUND_FRAME,
+    write_bag,
+)
 from e2depth_ros.sim.cli import assign_splits, main
 from e2depth_ros.sim.shards import write_npz
 from e2depth_ros.types import EventBatch
@@ -89,7 +98,7 @@ def test_dataset_layout_splits_and_shard_contents(dataset) -> None:
 
 def test_bag_round_trips_through_rosbags_and_our_decoders(dataset) -> None:
     seq = load_sequence(dataset / "val/seq_001")
-    arrays, packets, depths, infos, sizes = [], [], [], [], []
+    arrays, packets, depths, infos, sizes, transforms = [], [], [], [], [], []
     with AnyReader([dataset / "val/seq_001/bag"]) as reader:
         topics = {c.topic: c.msgtype for c in reader.connections}
         assert topics == {
@@ -97,7 +106,10 @@ def test_bag_round_trips_through_rosbags_and_our_decoders(dataset) -> None:
             DEPTH_TOPIC: "sensor_msgs/msg/Image",
             CAMERA_INFO_TOPIC: "sensor_msgs/msg/CameraInfo",
             EVENT_PACKET_TOPIC: "event_camera_msgs/msg/EventPacket",
+            TF_STATIC_TOPIC: "tf2_msgs/msg/TFMessage",
         }
+        (tf_conn,) = (c for c in reader.connections if c.topic == TF_STATIC_TOPIC)
+        assert [q.durability.name for q in tf_conn.ext.offered_qos_profiles] == ["TRANSIENT_LOCAL"]  # latched
         last = 0
         for conn, stamp, raw in reader.messages():
             assert stamp >= last
@@ -115,6 +127,9 @@ def test_bag_round_trips_through_rosbags_and_our_decoders(dataset) -> None:
             elif conn.topic == DEPTH_TOPIC:
                 assert msg.encoding == "32FC1" and msg.step == 64 * 4
                 depths.append(np.frombuffer(msg.data.tobytes(), "<f4").reshape(msg.height, msg.width))
+            elif conn.topic == TF_STATIC_TOPIC:
+                assert stamp == int(seq.events.t[0])  # at the start, before anything needs it
+                transforms.append(msg)
             else:
                 infos.append(msg)
     for decoded in (EventBatch.concat(arrays), EventBatch.concat(packets)):
@@ -125,6 +140,11 @@ def test_bag_round_trips_through_rosbags_and_our_decoders(dataset) -> None:
     m = seq.meta
     np.testing.assert_allclose(infos[0].k, [m["fx"], 0, m["cx"], 0, m["fy"], m["cy"], 0, 0, 1])
     assert len(set(sizes)) > 1  # driver-like packets of variable size
+    (tf,) = transforms
+    mounting = TfMounting(GROUND_FRAME, FRAME_ID)
+    mounting.add_message(tf)
+    assert mounting.config.camera_height_m == pytest.approx(m["camera_height_m"])
+    assert mounting.config.pitch_deg == pytest.approx(m["camera_pitch_bias_deg"], abs=1e-9)
 
 
 def test_cli_errors_are_one_line_and_nonzero(dataset, tmp_path, capsys) -> None:
