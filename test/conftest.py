@@ -3,11 +3,22 @@
 Tests that start ROS processes must not hear, or be heard by, any other ROS graph on
 the machine (other test runs, other developers). Use:
 
+``ros_domain_id`` (int)
+    A ROS domain id that no other test of any test run on this machine holds while this
+    test runs: claimed with an exclusive ``flock`` on ``$TMPDIR/e2depth_ros_test_domains/<id>``,
+    released at teardown with its release time, and not handed out again for 20 s (Fast DDS's
+    participant lease: a killed process's endpoints stay discoverable that long). Two suites
+    run at once (a CI clone beside a checkout) used to share ids, and with them fixed topic
+    names such as ``/davis/left/events``: the playback tests then heard the other suite's
+    messages (4 failures in 6 runs of two at once on one forced id). In-process nodes pass
+    it to ``rclpy.init(domain_id=...)``.
+
 ``ros_env`` (dict)
-    A copy of ``os.environ`` for ``subprocess`` with a ``ROS_DOMAIN_ID`` unique to this
-    test (derived from the pytest pid and a counter), ``ROS_AUTOMATIC_DISCOVERY_RANGE=
-    LOCALHOST`` (loopback only), ``ROS_LOG_DIR`` in the test's ``tmp_path`` and the
-    repository on ``PYTHONPATH``. Pass it as ``env=`` to every process of one graph.
+    A copy of ``os.environ`` for ``subprocess`` with the test's ``ros_domain_id`` as
+    ``ROS_DOMAIN_ID``, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (loopback only),
+    ``ROS_LOG_DIR`` in the test's ``tmp_path`` and the repository on ``PYTHONPATH``. Pass it
+    as ``env=`` to every process of one graph. The same discovery range is set in this
+    process's environment, for in-process nodes.
 
 ``ros_spawn`` (factory)
     ``proc = ros_spawn([sys.executable, "-m", "e2depth_ros.node.depth_node", "--ros-args", ...])``
@@ -38,6 +49,7 @@ Every test file has a unique basename (pytest runs with ``--import-mode=importli
 
 from __future__ import annotations
 
+import fcntl
 import itertools
 import os
 import queue
@@ -46,6 +58,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -73,24 +86,56 @@ def _one_torch_thread() -> Iterator[None]:
 
 #: ROS 2 domain ids that map to valid UDP ports on Linux (0..101); 0 is left to interactive use
 _DOMAIN_IDS = 101
+_DOMAIN_LOCKS = Path(tempfile.gettempdir()) / "e2depth_ros_test_domains"
+_DOMAIN_COOLDOWN_S = 20.0
 _counter = itertools.count()
 _ros_used = False
 
-
-def _next_domain_id() -> int:
-    return 1 + (os.getpid() * 7 + next(_counter)) % _DOMAIN_IDS
+# in-process nodes (rclpy.init in this process) discover on loopback only, as the subprocesses do
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.pop("ROS_LOCALHOST_ONLY", None)  # deprecated in Jazzy; conflicts with the range above
+os.environ.pop("ROS_STATIC_PEERS", None)
 
 
 @pytest.fixture
-def ros_env(tmp_path: Path) -> dict[str, str]:
-    """Environment for the ROS subprocesses of one test: own domain, loopback discovery, own log dir."""
+def ros_domain_id() -> Iterator[int]:
+    """A domain id held by this test alone among every test run on the machine (see the module doc)."""
     global _ros_used
     _ros_used = True
+    _DOMAIN_LOCKS.mkdir(exist_ok=True)
+    start = (os.getpid() * 7 + next(_counter)) % _DOMAIN_IDS
+    for k in range(_DOMAIN_IDS):
+        domain = 1 + (start + k) % _DOMAIN_IDS
+        lock = (_DOMAIN_LOCKS / str(domain)).open("a+")
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            lock.close()
+            continue
+        lock.seek(0)
+        try:
+            released = float(lock.read().strip() or "0")
+        except ValueError:  # not written by this fixture: free
+            released = 0.0
+        if time.time() - released < _DOMAIN_COOLDOWN_S:
+            lock.close()
+            continue
+        try:
+            yield domain
+        finally:
+            lock.seek(0)
+            lock.truncate()
+            lock.write(f"{time.time()}\n")
+            lock.close()  # flushes, then releases the flock
+        return
+    pytest.fail(f"every ROS domain id 1..{_DOMAIN_IDS} is held by another test run ({_DOMAIN_LOCKS})")
+
+
+@pytest.fixture
+def ros_env(tmp_path: Path, ros_domain_id: int) -> dict[str, str]:
+    """Environment for the ROS subprocesses of one test: own domain, loopback discovery, own log dir."""
     env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(_next_domain_id())
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_LOCALHOST_ONLY", None)  # deprecated in Jazzy; conflicts with the range above
-    env.pop("ROS_STATIC_PEERS", None)
+    env["ROS_DOMAIN_ID"] = str(ros_domain_id)
     log_dir = tmp_path / "ros_log"
     log_dir.mkdir(exist_ok=True)
     env["ROS_LOG_DIR"] = str(log_dir)

@@ -16,7 +16,7 @@ from e2depth_ros.node.depth_node import DepthNode
 
 
 @pytest.fixture
-def make_node(tmp_path):
+def make_node(tmp_path, ros_domain_id):
     contexts: list[Context] = []
     nodes: list[DepthNode] = []
     ns = f"/e2d_inproc_{os.getpid()}"
@@ -26,7 +26,7 @@ def make_node(tmp_path):
         args = ["depth_node", "--ros-args", "-r", f"__ns:={ns}"]
         for p in params:
             args += ["-p", p]
-        rclpy.init(args=args, context=context, domain_id=1 + (os.getpid() * 13) % 101)
+        rclpy.init(args=args, context=context, domain_id=ros_domain_id)
         contexts.append(context)
         node = DepthNode(context=context)
         nodes.append(node)

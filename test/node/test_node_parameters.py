@@ -16,9 +16,9 @@ PARAMS_DIR = Path(__file__).resolve().parents[2] / "params"
 
 
 @pytest.fixture
-def make_node():
+def make_node(ros_domain_id):
     context = Context()
-    rclpy.init(context=context, domain_id=0)
+    rclpy.init(context=context, domain_id=ros_domain_id)
     nodes: list[Node] = []
 
     def make(*ros_args: str) -> Node:

@@ -19,10 +19,10 @@ from e2depth_ros.node.parameters import read_config
 
 
 @pytest.fixture
-def node_config():
+def node_config(ros_domain_id):
     """``read_config`` of a bare node given ``-p`` overrides."""
     context = Context()
-    rclpy.init(context=context, domain_id=0)
+    rclpy.init(context=context, domain_id=ros_domain_id)
     nodes: list[Node] = []
 
     def make(*params: str):

@@ -2,16 +2,35 @@
 
 from __future__ import annotations
 
+import os
 import signal
+import subprocess
 import sys
+import tempfile
+from pathlib import Path
 
 import pytest
 
 
-def test_ros_env_isolates_the_graph(ros_env: dict[str, str]) -> None:
-    assert 1 <= int(ros_env["ROS_DOMAIN_ID"]) <= 101
+def test_ros_env_isolates_the_graph(ros_env: dict[str, str], ros_domain_id: int) -> None:
+    assert int(ros_env["ROS_DOMAIN_ID"]) == ros_domain_id and 1 <= ros_domain_id <= 101
     assert ros_env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     assert "ROS_LOCALHOST_ONLY" not in ros_env
+    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"  # in-process nodes too
+
+
+def test_the_domain_id_is_held_against_other_test_runs(ros_domain_id: int) -> None:
+    """Another process (a second suite) cannot take this test's id while it runs."""
+    lock = Path(tempfile.gettempdir()) / "e2depth_ros_test_domains" / str(ros_domain_id)
+    probe = (
+        "import fcntl, sys\n"
+        "with open(sys.argv[1], 'a') as fh:\n"
+        "    try:\n"
+        "        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)\n"
+        "    except BlockingIOError:\n"
+        "        sys.exit(3)\n"
+    )
+    assert subprocess.run([sys.executable, "-c", probe, str(lock)], timeout=60, check=False).returncode == 3
 
 
 def test_unique_topic_has_one_prefix_per_test(unique_topic) -> None:
