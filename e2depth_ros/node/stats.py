@@ -115,6 +115,8 @@ def stats_json(stats: dict) -> str:
 def diagnostic_status(stats: dict, previous: dict | None, *, name: str, hardware_id: str) -> DiagnosticStatus:
     """OK, or WARN when windows were dropped / messages were malformed since ``previous``, ERROR on failures.
 
+    WARN too while ``ground_frame`` asks for a ground scale that is off: its mounting refused,
+    or still waiting for /tf_static once windows flow (the depth keeps the network's scale).
     A managed node that is not active says so (OK: it was told to be), or ERROR with the
     reason after a failed ``configure``.
     """
@@ -124,8 +126,11 @@ def diagnostic_status(stats: dict, previous: dict | None, *, name: str, hardware
 
     state = stats.get("lifecycle_state", "active")
     level, message = DiagnosticStatus.OK, "running"
+    mounting = stats.get("ground_mounting") or {}
     if not stats.get("windows"):
         level, message = DiagnosticStatus.WARN, "no event windows yet"
+    elif mounting.get("state") in ("waiting", "refused"):
+        level, message = DiagnosticStatus.WARN, f"ground scale off ({mounting['state']}): {mounting.get('reason', '')}"
     if grew("windows_dropped"):
         level, message = DiagnosticStatus.WARN, "inference behind real time: windows dropped"
     elif grew("decode_errors"):

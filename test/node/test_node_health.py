@@ -52,6 +52,20 @@ def test_diagnostics_level_follows_what_happened_since_the_previous_period():
     assert idle.level == DiagnosticStatus.WARN and {kv.key for kv in idle.values} >= {"published", "windows"}
 
 
+@pytest.mark.parametrize(("state", "level"), [("resolved", DiagnosticStatus.OK), ("waiting", DiagnosticStatus.WARN),
+                                              ("refused", DiagnosticStatus.WARN)])  # fmt: skip
+def test_diagnostics_warn_while_the_ground_frame_gives_no_mounting(state: str, level: int):
+    stats = {**_stats(windows=9), "ground_mounting": {"source": "tf", "state": state, "reason": "rolled +9.0 deg"}}
+    status = diagnostic_status(stats, _stats(windows=5), name="n", hardware_id="h")
+    assert status.level == level and (
+        state == "resolved" or status.message == f"ground scale off ({state}): rolled +9.0 deg"
+    )
+    assert {kv.key: kv.value for kv in status.values}["ground_mounting.state"] == state
+    assert diagnostic_status(
+        {**stats, "windows_dropped": 2}, _stats(windows=5), name="n", hardware_id="h"
+    ).message.startswith("inference behind")  # a drop is the more urgent news
+
+
 def test_log_line_reports_rates_and_deltas():
     prev = _stats(windows=5, decode_errors=1)
     line = log_line(_stats(windows=9, decode_errors=3, windows_dropped=2), prev, period_s=2.0)
