@@ -37,10 +37,12 @@ def write_scene_bag(
     frame_period_ns: int = 50_000_000,
     seed: int = 0,
     cy: float | None = None,
+    mounting: tuple[float, float] | None = None,
 ) -> Path:
     """A rosbag2 mcap directory; depth frames at ``T0 + k * frame_period_ns`` for k >= 1.
 
     Its camera_info has f = 0.65 width and the principal point at the centre (row ``cy`` if given).
+    ``mounting``: (camera height m, pitch deg), latched on /tf_static as the simulator's bags do.
     """
     from e2depth_ros.sim.bag_writer import write_bag
 
@@ -52,6 +54,8 @@ def write_scene_bag(
     depth[:, : height // 8] = np.nan  # invalid rows, as a sky
     cy = height / 2 if cy is None else cy
     meta = {"fx": 0.65 * width, "fy": 0.65 * width, "cx": width / 2, "cy": cy, "width": width, "height": height}
+    if mounting is not None:
+        meta.update(camera_height_m=mounting[0], camera_pitch_bias_deg=mounting[1])
     return write_bag(path, events, depth, stamps, meta, rng)
 
 

@@ -38,16 +38,19 @@ def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
-def test_node_fed_by_playback_matches_replay(ros_spawn, tmp_path: Path, checkpoint: Path) -> None:
+def _node_fed_by_playback(
+    ros_spawn, tmp_path: Path, checkpoint: Path, bag: Path, config, node_extra=(), before_events=()
+) -> tuple[dict, dict, object]:
+    """Replay ``bag`` here with ``config``, then play it into a depth_node: (replay's {stamp: depth}, the
+    node's, the node's final stats), after the checks every such run must pass (nothing dropped, the
+    same windows, bit-equal images).  ``before_events``: plays of other topics, before the events'."""
     from rosbags.typesys import Stores, get_typestore
 
     from e2depth_ros.model import DepthEstimator
     from e2depth_ros.node.image_conversion import mask_invalid
-    from e2depth_ros.replay.runner import ReplayConfig, replay_bag
+    from e2depth_ros.replay.runner import replay_bag
 
-    bag = write_scene_bag(tmp_path / "bag", seconds=1.0, seed=4)
     estimator = DepthEstimator.from_checkpoint(checkpoint)
-    config = ReplayConfig(sync="fixed", keep_predictions=True, canonical_camera="off")
     result = replay_bag(bag, estimator, config)
     expected = {m.pred_stamp_ns: m.pred_m for m in result.predictions_kept}
     assert len(expected) >= 15 and result.predictions >= len(expected)
@@ -63,14 +66,15 @@ def test_node_fed_by_playback_matches_replay(ros_spawn, tmp_path: Path, checkpoi
     node_params = [f"checkpoint:={checkpoint}", "num_threads:=1", "stats_period_s:=0.1", "reliability:=reliable",
                    "width:=64", "height:=48",  # the sensor size makes the node warm the model up before streaming
                    "max_backlog_windows:=20",  # 1 s of slack: a loaded 2-core CI host has 150 ms inference spikes
-                   "events_type:=dvs_msgs/msg/EventArray", "canonical_camera:='off'", "qos_depth:=1000"]  # fmt: skip
+                   "events_type:=dvs_msgs/msg/EventArray", "canonical_camera:='off'", "qos_depth:=1000",
+                   *node_extra]  # fmt: skip
     node = ros_spawn([sys.executable, "-m", "e2depth_ros.node.depth_node", "--ros-args",
                       *[a for p in node_params for a in ("-p", p)]])  # fmt: skip
     listener.wait_for("^ready$", timeout=90)
-    events = "/davis/left/events"
-    play = ros_spawn([sys.executable, "-m", "e2depth_ros.play.cli", str(bag), "--topics", events,
-                      "--reliability", "reliable", "--wait-for", events, "--wait-timeout", "90"])  # fmt: skip
-    assert play.wait(150) == 0, play.output() + node.output()
+    play = [sys.executable, "-m", "e2depth_ros.play.cli", str(bag), "--wait-timeout", "90"]
+    for topic in (*before_events, "/davis/left/events"):
+        played = ros_spawn([*play, "--topics", topic, "--reliability", "reliable", "--wait-for", topic])
+        assert played.wait(150) == 0, played.output() + node.output()
     assert listener.wait(150) == 0, listener.output() + node.output()
     heard = pickle.loads((tmp_path / "heard.pkl").read_bytes())["messages"]
 
@@ -93,3 +97,34 @@ def test_node_fed_by_playback_matches_replay(ros_spawn, tmp_path: Path, checkpoi
     enc = estimator.encoding
     for stamp in common:
         np.testing.assert_array_equal(node_depth[stamp], mask_invalid(expected[stamp], enc.min_depth, enc.max_depth))
+    return expected, node_depth, final
+
+
+def test_node_fed_by_playback_matches_replay(ros_spawn, tmp_path: Path, checkpoint: Path) -> None:
+    from e2depth_ros.replay.runner import ReplayConfig
+
+    bag = write_scene_bag(tmp_path / "bag", seconds=1.0, seed=4)
+    config = ReplayConfig(sync="fixed", keep_predictions=True, canonical_camera="off")
+    _, _, final = _node_fed_by_playback(ros_spawn, tmp_path, checkpoint, bag, config)
+    assert final["ground_mounting"] == {"source": "off"}
+
+
+def test_a_played_tf_static_gives_the_node_replays_ground_scale(ros_spawn, tmp_path: Path, checkpoint: Path) -> None:
+    """The bag's latched mounting, played before the events, scales the node's depth exactly as replay's.
+
+    The camera_info is played first too: replay takes the focal length and the horizon row ``cy``
+    from the bag's, and the node from the same messages on its ``camera_info_topic``.
+    """
+    from e2depth_ros.replay.runner import ReplayConfig
+
+    bag = write_scene_bag(tmp_path / "bag", seconds=1.0, seed=5, mounting=(1.6, -2.0))
+    config = ReplayConfig(sync="fixed", keep_predictions=True, canonical_camera="off", ground_frame="base_footprint")
+    info = "/davis/left/camera_info"
+    node_extra = ("ground_frame:=base_footprint", f"camera_info_topic:={info}")
+    _, _, final = _node_fed_by_playback(ros_spawn, tmp_path, checkpoint, bag, config, node_extra, ("/tf_static", info))
+    mounting = final["ground_mounting"]
+    assert (mounting["state"], mounting["camera_frame"], mounting["tf_messages"]) == (
+        "resolved", "davis_left_optical", 1
+    )  # fmt: skip
+    assert mounting["height_m"] == pytest.approx(1.6) and mounting["pitch_deg"] == pytest.approx(-2.0)
+    assert final["ground_skipped"] == 0 and final["ground_scale"] != 1.0
