@@ -190,9 +190,8 @@ class DepthPipeline:
         self._stepped = False
         self._hold = StandstillHold(hold) if hold is not None else None
         self._last: tuple[np.ndarray, np.ndarray] | None = None  # (log depth, metres) of the last step
-        self._ground = GroundScale(ground) if ground is not None else None
-        if ground is not None:
-            log.info("%s", ground.describe())
+        self._ground: GroundScale | None = None
+        self._switch_ground(ground)
         self._ground_next: tuple[GroundScaleConfig | None] | None = None  # set_ground's, for the next window
         self._ground_warned = False
         self._principal_row: tuple[float, int] | None = None  # (cy px, calibrated image height; 0 unknown)

@@ -273,35 +273,37 @@ class GroundTruthBag:
 
         MVSEC bags carry ``/davis/left/camera_info`` next to the events (the ground-truth bag is searched second).
         """
+
+        def calibration(info) -> tuple[np.ndarray, int]:
+            k = info.k if hasattr(info, "k") else info.K
+            return np.asarray(k, dtype=np.float64).ravel(), int(info.height)
+
+        return next(self._deserialised(topic, _CAMERA_INFO_TYPES, "camera_info", calibration, first=True), None)
+
+    def _deserialised(
+        self, topic: str, types: tuple[str, ...], what: str, read: Callable[[object], T], *, first: bool = False
+    ) -> Iterator[T]:
+        """``read`` of every message of ``types`` on ``topic``, the data bag's first (``first``: the first message
+        of each bag's first such connection); a failure to deserialise or read one is a BagError naming ``what``."""
         for reader in dict.fromkeys((self._reader, self._gt_reader)):
-            conns = [c for c in reader.connections if c.topic == topic and c.msgtype in _CAMERA_INFO_TYPES]
-            for conn, _, raw in self._messages(conns[:1], reader):
+            conns = [c for c in reader.connections if c.topic == topic and c.msgtype in types]
+            for conn, _, raw in self._messages(conns[:1] if first else conns, reader):
                 try:
-                    info = reader.deserialize(raw, conn.msgtype)
-                    k = info.k if hasattr(info, "k") else info.K
-                    return np.asarray(k, dtype=np.float64).ravel(), int(info.height)
+                    value = read(reader.deserialize(raw, conn.msgtype))
                 except Exception as err:
                     path = self.path if reader is self._reader else self.gt_path
-                    msg = f"cannot deserialise a camera_info in {str(path)!r}: {err}"
+                    msg = f"cannot deserialise a {what} in {str(path)!r}: {err}"
                     raise BagError(msg) from err
-        return None
+                yield value
+                if first:
+                    break
 
     def static_transforms(self, topic: str = TF_STATIC_TOPIC) -> list:
         """Every ``tf2_msgs/TFMessage`` on ``topic`` in either bag, deserialised, in bag order; [] without one.
 
         A robot's recording latches its fixed joints there, the camera's mounting among them.
         """
-        found = []
-        for reader in dict.fromkeys((self._reader, self._gt_reader)):
-            conns = [c for c in reader.connections if c.topic == topic and c.msgtype in _TF_TYPES]
-            for conn, _, raw in self._messages(conns, reader):
-                try:
-                    found.append(reader.deserialize(raw, conn.msgtype))
-                except Exception as err:
-                    path = self.path if reader is self._reader else self.gt_path
-                    msg = f"cannot deserialise a {conn.msgtype} on {topic!r} in {str(path)!r}: {err}"
-                    raise BagError(msg) from err
-        return found
+        return list(self._deserialised(topic, _TF_TYPES, f"TFMessage on {topic!r}", lambda msg: msg))
 
     def camera_focal_px(self, topic: str = DEFAULT_CAMERA_INFO_TOPIC) -> float | None:
         """Focal length (px) of the first camera_info on ``topic``; None without one or for an all-zero ``K``."""

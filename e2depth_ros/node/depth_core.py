@@ -58,7 +58,7 @@ from e2depth_ros.node.parameters import (
 from e2depth_ros.node.point_cloud import Intrinsics, Unprojector, event_counts, point_cloud2
 from e2depth_ros.node.qos import events_qos, output_qos
 from e2depth_ros.node.stats import Timings, diagnostic_status, log_line, stats_dict, stats_json
-from e2depth_ros.node.tf_mounting import TF_STATIC_TOPIC, tf_message_class, tf_static_qos
+from e2depth_ros.node.tf_mounting import TF_MESSAGE, TF_STATIC_TOPIC, tf_static_qos
 from e2depth_ros.pipeline import DepthPipeline
 from e2depth_ros.types import Window
 
@@ -73,10 +73,7 @@ __all__ = ["NODE_NAME", "DepthCore", "camera_setup", "message_class", "run_node"
 
 NODE_NAME = "depth_node"
 EXIT_BAD_CONFIG = 2
-_MESSAGE_CLASSES = {
-    DVS_EVENT_ARRAY: ("dvs_msgs.msg", "EventArray"),
-    EVENT_PACKET: ("event_camera_msgs.msg", "EventPacket"),
-}
+_DECODED_TYPES = (DVS_EVENT_ARRAY, EVENT_PACKET)  #: the events types the node decodes
 _AUTO_DETECT_PERIOD_S = 0.25
 #: how long deactivate / cleanup wait for the windows already queued for inference
 _DRAIN_TIMEOUT_S = 10.0
@@ -85,14 +82,15 @@ _DRAIN_TIMEOUT_S = 10.0
 UNCONFIGURED, INACTIVE, ACTIVE, FINALIZED = "unconfigured", "inactive", "active", "finalized"
 
 
-def message_class(type_name: str) -> type:
-    """The rclpy message class of an events type; ConfigError naming the missing interface package."""
-    module, cls = _MESSAGE_CLASSES[type_name]
+def message_class(type_name: str, needed_by: str = "") -> type:
+    """The rclpy message class of ``pkg/msg/Name``; ConfigError naming the missing interface package
+    and what needs it (``needed_by``; default: the events_type)."""
+    package, _, name = type_name.split("/")
     try:
-        return getattr(importlib.import_module(module), cls)
+        return getattr(importlib.import_module(f"{package}.msg"), name)
     except ImportError as err:
-        package = module.split(".")[0]
-        msg = f"events_type {type_name!r} needs the ROS interface package {package!r}, which is not installed"
+        who = needed_by or f"events_type {type_name!r}"
+        msg = f"{who} needs the ROS interface package {package!r}, which is not installed"
         raise ConfigError(msg) from err
 
 
@@ -168,7 +166,7 @@ class DepthCore:
             principal_row_from_camera_matrix(info.k, info.height)  # a bad cy fails here, not at every window
         if cfg.events_type != "auto":
             message_class(cfg.events_type)  # fail now when the interface package is missing
-        tf_message = tf_message_class() if cfg.ground_frame else None
+        tf_message = message_class(TF_MESSAGE, "ground_frame") if cfg.ground_frame else None
         estimator, identity = load_model(cfg, self.get_logger())
         setup = camera_setup(cfg, estimator, info, "camera_info_file")
         self.get_logger().info(setup.status())
@@ -309,10 +307,10 @@ class DepthCore:
         types = dict(self.get_topic_names_and_types()).get(self._topic, [])
         if not types:
             return
-        usable = [t for t in types if t in _MESSAGE_CLASSES]
+        usable = [t for t in types if t in _DECODED_TYPES]
         if not usable:
             self.get_logger().error(
-                f"{self._topic} has type {types}, not one of {sorted(_MESSAGE_CLASSES)}", throttle_duration_sec=10.0
+                f"{self._topic} has type {types}, not one of {sorted(_DECODED_TYPES)}", throttle_duration_sec=10.0
             )
             return
         self.destroy_timer(self._detect_timer)

@@ -9,14 +9,13 @@ not followed: a camera on a pan-tilt unit has no fixed mounting to scale by.
 
 from __future__ import annotations
 
-import importlib
-
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from e2depth_ros.camera_mounting import TF_STATIC_TOPIC
-from e2depth_ros.errors import ConfigError
 
-__all__ = ["TF_STATIC_TOPIC", "tf_message_class", "tf_static_qos"]
+__all__ = ["TF_MESSAGE", "TF_STATIC_TOPIC", "tf_static_qos"]
+
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 
 
 def tf_static_qos() -> QoSProfile:
@@ -27,12 +26,3 @@ def tf_static_qos() -> QoSProfile:
         reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.TRANSIENT_LOCAL,
     )
-
-
-def tf_message_class() -> type:
-    """``tf2_msgs/msg/TFMessage``; ConfigError when the interface package is missing."""
-    try:
-        return importlib.import_module("tf2_msgs.msg").TFMessage
-    except ImportError as err:
-        msg = "ground_frame needs the ROS interface package 'tf2_msgs', which is not installed"
-        raise ConfigError(msg) from err
