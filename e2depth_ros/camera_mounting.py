@@ -25,7 +25,10 @@ from e2depth_ros.ground_scale import MAX_PITCH_DEG, GroundScaleConfig
 
 __all__ = [
     "MAX_ROLL_DEG",
+    "REFUSED",
+    "RESOLVED",
     "TF_STATIC_TOPIC",
+    "WAITING",
     "Mounting",
     "MountingError",
     "NotConnectedError",

@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
+from e2depth_ros.camera_mounting import REFUSED, WAITING
+
 if TYPE_CHECKING:
     from e2depth_ros.node.inference_worker import WorkerCounters
     from e2depth_ros.pipeline import PipelineCounters
@@ -129,7 +131,7 @@ def diagnostic_status(stats: dict, previous: dict | None, *, name: str, hardware
     mounting = stats.get("ground_mounting") or {}
     if not stats.get("windows"):
         level, message = DiagnosticStatus.WARN, "no event windows yet"
-    elif mounting.get("state") in ("waiting", "refused"):
+    elif mounting.get("state") in (WAITING, REFUSED):
         level, message = DiagnosticStatus.WARN, f"ground scale off ({mounting['state']}): {mounting.get('reason', '')}"
     if grew("windows_dropped"):
         level, message = DiagnosticStatus.WARN, "inference behind real time: windows dropped"
